@@ -1,0 +1,123 @@
+"""Pore springs (bonds): stiffness from the shared Voronoi face, and the per-bond response.
+
+Calibration (rigid-body-spring network, Bolander & Saito): a bond of face area A, polar
+moment J and rest length L gets k_n = E A / L, k_s = a k_n, bending k_b = E (J/2) / L and
+twist k_t = a E J / L (a = material.shear_ratio). The spring acts at the face centroid.
+"""
+import numpy as np
+import taichi as ti
+
+from .rigid import quat_conj, quat_mul, quat_rotate, quat_to_rotvec, vec3
+
+# Break modes, as logged and reported; 0 means the bond is intact.
+MODES = ("tension", "shear", "bending", "twist", "crush")
+INTACT = 0
+TENSION, SHEAR, BENDING, TWIST, CRUSH = 1, 2, 3, 4, 5
+
+
+def element_mass_properties(volumes, density):
+    """Mass (kg) and scalar moment of inertia (kg m^2) of each element: the cell's mass on a
+    sphere of the cell's volume, I = 2/5 m r^2 (isotropic, so no gyroscopic term)."""
+    mass = density * np.asarray(volumes, np.float64)
+    r_equiv = np.cbrt(3.0 * np.asarray(volumes, np.float64) / (4.0 * np.pi))
+    return mass, 0.4 * mass * r_equiv ** 2
+
+
+def bond_constants(packing, material, mass, inertia, strength_scale=None):
+    """Per-bond constants for the solver as float32/int32 numpy arrays (SI units)."""
+    pairs = packing.bonds.astype(np.int64)
+    i, j = pairs[:, 0], pairs[:, 1]
+    pos = packing.positions.astype(np.float64)
+    rest_length = np.linalg.norm(pos[j] - pos[i], axis=1)
+    area = packing.bond_area.astype(np.float64)
+    polar = packing.bond_polar_moment.astype(np.float64)
+    E, a = material.youngs_modulus, material.shear_ratio
+    k_n = E * area / rest_length
+    k_s = a * k_n
+    k_b = E * 0.5 * polar / rest_length
+    k_t = a * E * polar / rest_length
+    m_eff = mass[i] * mass[j] / (mass[i] + mass[j])
+    i_eff = inertia[i] * inertia[j] / (inertia[i] + inertia[j])
+    zeta = material.bond_damping_ratio
+    scale = np.ones(len(pairs)) if strength_scale is None else np.asarray(strength_scale, np.float64)
+    centroid = packing.bond_centroid.astype(np.float64)
+    f32 = lambda x: np.ascontiguousarray(x, dtype=np.float32)
+    return {
+        "pair": np.ascontiguousarray(pairs, dtype=np.int32),
+        "rest_length": f32(rest_length),
+        "attach_i": f32(centroid - pos[i]),
+        "attach_j": f32(centroid - pos[j]),
+        # stiffness: normal, shear, bending, twist (N/m, N/m, N m/rad, N m/rad)
+        "stiffness": f32(np.stack([k_n, k_s, k_b, k_t], 1)),
+        "damping": f32(2.0 * zeta * np.stack([np.sqrt(m_eff * k_n), np.sqrt(m_eff * k_s),
+                                               np.sqrt(i_eff * k_b), np.sqrt(i_eff * k_t)], 1)),
+        # break limits: tensile strain, shear strain, bending angle, twist angle (times p)
+        "limit": f32(np.stack([material.tensile_strain_limit * scale, material.shear_strain_limit * scale,
+                               material.bending_angle_limit * scale, material.twist_angle_limit * scale], 1)),
+    }
+
+
+def stability_omega(packing, bonds, mass, inertia, contact_stiffness):
+    """Upper bound of the highest angular frequency of the bonded network (rad/s).
+
+    Gershgorin on M^-1/2 K M^-1/2: omega^2 <= max_i sum_j k_ij (1/m_i + 1/sqrt(m_i m_j)),
+    translational (k = max(k_n, k_s), plus one ground contact) and rotational (k_b or k_t plus
+    the shear spring's lever k_s |a|^2), which bounds every mode, so 2/omega is a safe step
+    for the symplectic Euler integrator."""
+    n = len(mass)
+    pair = bonds["pair"].astype(np.int64)
+    i, j = pair[:, 0], pair[:, 1]
+    k = bonds["stiffness"].astype(np.float64)
+    k_trans = np.maximum(k[:, 0], k[:, 1])
+    lever = np.maximum(np.sum(bonds["attach_i"].astype(np.float64) ** 2, 1),
+                       np.sum(bonds["attach_j"].astype(np.float64) ** 2, 1))
+    k_rot = np.maximum(k[:, 2], k[:, 3]) + k[:, 1] * lever
+    trans = np.zeros(n) + contact_stiffness / mass
+    rot = np.zeros(n)
+    geo_m = 1.0 / np.sqrt(mass[i] * mass[j])
+    geo_i = 1.0 / np.sqrt(inertia[i] * inertia[j])
+    np.add.at(trans, i, k_trans * (1.0 / mass[i] + geo_m))
+    np.add.at(trans, j, k_trans * (1.0 / mass[j] + geo_m))
+    np.add.at(rot, i, k_rot * (1.0 / inertia[i] + geo_i))
+    np.add.at(rot, j, k_rot * (1.0 / inertia[j] + geo_i))
+    return float(np.sqrt(max(trans.max(initial=0.0), rot.max(initial=0.0))))
+
+
+@ti.func
+def bond_response(x_i, x_j, q_i, q_j, v_i, v_j, w_i, w_j, attach_i, attach_j,
+                  rest_length, stiffness, damping):
+    """Pore-spring force on i, torques on i and j, elastic energy and the four break measures.
+
+    Seed eq. F^p_KI = -k^p dx_KI, generalised: dx is the gap between the two attachment
+    points (both at the face centroid at rest), split along the current bond axis into
+    stretch and shear; the relative rotation (log map of q_i^-1 q_j) splits into twist
+    about the axis and bending across it. Units: N, N m, J; strains and angles in rad."""
+    arm_i = quat_rotate(q_i, attach_i)
+    arm_j = quat_rotate(q_j, attach_j)
+    gap = (x_j + arm_j) - (x_i + arm_i)
+    axis = (x_j - x_i).normalized()
+    stretch = gap.dot(axis)
+    shear = gap - stretch * axis
+    gap_rate = (v_j + w_j.cross(arm_j)) - (v_i + w_i.cross(arm_i))
+    stretch_rate = gap_rate.dot(axis)
+    shear_rate = gap_rate - stretch_rate * axis
+    force = (stiffness[0] * stretch + damping[0] * stretch_rate) * axis \
+        + stiffness[1] * shear + damping[1] * shear_rate
+
+    rotation = quat_rotate(q_i, quat_to_rotvec(quat_mul(quat_conj(q_i), q_j)))
+    twist = rotation.dot(axis)
+    bend = rotation - twist * axis
+    spin = w_j - w_i
+    twist_rate = spin.dot(axis)
+    bend_rate = spin - twist_rate * axis
+    moment = stiffness[2] * bend + damping[2] * bend_rate \
+        + (stiffness[3] * twist + damping[3] * twist_rate) * axis
+
+    # force acts at the midpoint of the two attachment points: angular momentum is conserved
+    torque_i = (arm_i + 0.5 * gap).cross(force) + moment
+    torque_j = -(arm_j - 0.5 * gap).cross(force) - moment
+    energy = 0.5 * (stiffness[0] * stretch * stretch + stiffness[1] * shear.norm_sqr()
+                    + stiffness[2] * bend.norm_sqr() + stiffness[3] * twist * twist)
+    measures = ti.Vector([ti.max(stretch, 0.0) / rest_length, shear.norm() / rest_length,
+                          bend.norm(), ti.abs(twist)])
+    return force, torque_i, torque_j, energy, measures

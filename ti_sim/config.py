@@ -1,0 +1,148 @@
+"""Frozen, validated configuration for the EDEM solver, in SI units.
+
+Every field has its unit in the docstring; `__post_init__` rejects a bad value with one
+sentence naming the field, the value and what is allowed (ConfigError).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+
+class ConfigError(ValueError):
+    """A user-facing configuration error; its message is one sentence."""
+
+
+def _positive(owner: str, name: str, value: float) -> None:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise ConfigError(f"{owner}.{name} must be a positive finite number, got {value!r}.")
+
+
+def _in_range(owner: str, name: str, value: float, lo: float, hi: float,
+              lo_open: bool = False, hi_open: bool = False) -> None:
+    ok = isinstance(value, (int, float)) and math.isfinite(value)
+    ok = ok and (value > lo if lo_open else value >= lo) and (value < hi if hi_open else value <= hi)
+    if not ok:
+        left, right = "(" if lo_open else "[", ")" if hi_open else "]"
+        raise ConfigError(f"{owner}.{name} must lie in {left}{lo}, {hi}{right}, got {value!r}.")
+
+
+@dataclass(frozen=True)
+class MaterialConfig:
+    """Bulk material of an object made of bonded elements."""
+
+    density: float = 2400.0
+    """Mass density, kg/m^3. Element mass = density * volume of its clipped Voronoi cell."""
+    youngs_modulus: float = 5.0e7
+    """Young's modulus E, Pa. Bond normal stiffness k_n = E A / L (A: shared face area, L: centre
+    distance). Real concrete is ~30 GPa; interactive scenes use a softer value so that the
+    stable time step stays near 1e-4 s (the wave speed sqrt(E/density) sets the step)."""
+    shear_ratio: float = 1.0
+    """k_s / k_n, dimensionless. 1 makes the Voronoi spring network elastically uniform with
+    Poisson's ratio ~0 (Bolander & Saito); twist stiffness uses the same ratio."""
+    tensile_strain_limit: float = 2.0e-3
+    """Bond breaks in tension when its stretch / rest length exceeds this (times the bond's p)."""
+    shear_strain_limit: float = 4.0e-3
+    """Bond breaks in shear when |shear offset| / rest length exceeds this (times p)."""
+    bending_angle_limit: float = 0.02
+    """Bond breaks in bending when the relative rotation about an axis across the bond exceeds
+    this, rad (times p)."""
+    twist_angle_limit: float = 0.03
+    """Bond breaks in twist when the relative rotation about the bond axis exceeds this, rad."""
+    bond_damping_ratio: float = 0.05
+    """Viscous damping of each bond as a fraction of its critical damping (0 = elastic)."""
+    restitution: float = 0.3
+    """Coefficient of restitution of contacts (element-element, ground, projectile), in (0, 1]."""
+    friction: float = 0.5
+    """Coulomb friction coefficient of contacts, >= 0."""
+
+    def __post_init__(self):
+        owner = "material"
+        for name in ("density", "youngs_modulus", "shear_ratio", "tensile_strain_limit",
+                     "shear_strain_limit", "bending_angle_limit", "twist_angle_limit"):
+            _positive(owner, name, getattr(self, name))
+        _in_range(owner, "bond_damping_ratio", self.bond_damping_ratio, 0.0, 1.0)
+        _in_range(owner, "restitution", self.restitution, 0.0, 1.0, lo_open=True)
+        _in_range(owner, "friction", self.friction, 0.0, 10.0)
+
+    @property
+    def contact_damping_ratio(self) -> float:
+        """Damping ratio zeta of the linear spring-dashpot contact that gives `restitution`:
+        e = exp(-pi zeta / sqrt(1 - zeta^2))  <=>  zeta = -ln e / sqrt(pi^2 + ln^2 e)."""
+        log_e = math.log(self.restitution)
+        return -log_e / math.sqrt(math.pi ** 2 + log_e ** 2)
+
+
+@dataclass(frozen=True)
+class SolverConfig:
+    """Time stepping, external fields and fixed capacities."""
+
+    gravity: tuple = (0.0, -9.81, 0.0)
+    """Gravitational acceleration, m/s^2 (y is up)."""
+    dt: float | None = None
+    """Substep, s. None: derived from the stiffest spring and lightest element
+    (dt = dt_safety * 2 / omega_max). A value above the stable limit is refused."""
+    dt_safety: float = 0.5
+    """Fraction of the stability limit 2/omega_max used when dt is derived, in (0, 1]."""
+    global_damping: float = 0.0
+    """Velocity damping rate, 1/s (0 for physics; >0 only for dynamic relaxation to statics)."""
+    ground: bool = True
+    """Collide with the ground plane y = 0."""
+    max_projectiles: int = 16
+    """Capacity of the projectile pool (balls thrown by the scene or by clicks)."""
+    cell_capacity: int = 32
+    """Elements per hashed neighbour-grid cell; overflow is counted and reported."""
+    break_log_capacity: int = 1 << 16
+    """Broken bonds logged with mode, time and position (the count keeps going past it)."""
+
+    def __post_init__(self):
+        owner = "solver"
+        if len(self.gravity) != 3 or not all(math.isfinite(g) for g in self.gravity):
+            raise ConfigError(f"solver.gravity must be three finite numbers in m/s^2, got {self.gravity!r}.")
+        if self.dt is not None:
+            _positive(owner, "dt", self.dt)
+        _in_range(owner, "dt_safety", self.dt_safety, 0.0, 1.0, lo_open=True)
+        _in_range(owner, "global_damping", self.global_damping, 0.0, 1e6)
+        for name in ("max_projectiles", "cell_capacity", "break_log_capacity"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and value >= 1):
+                raise ConfigError(f"solver.{name} must be a positive integer, got {value!r}.")
+
+
+@dataclass(frozen=True)
+class Projectile:
+    """A rigid ball thrown at `time` from `position` with `velocity`."""
+
+    position: tuple
+    """Start position, m."""
+    velocity: tuple
+    """Initial velocity, m/s."""
+    radius: float = 0.25
+    """Radius, m."""
+    density: float = 7800.0
+    """Density, kg/m^3 (steel by default); mass = density * 4/3 pi r^3."""
+    time: float = 0.0
+    """Simulated time at which it is thrown, s."""
+
+    def __post_init__(self):
+        _positive("projectile", "radius", self.radius)
+        _positive("projectile", "density", self.density)
+        _in_range("projectile", "time", self.time, 0.0, 1e9)
+        for name in ("position", "velocity"):
+            vec = getattr(self, name)
+            if len(vec) != 3 or not all(math.isfinite(c) for c in vec):
+                raise ConfigError(f"projectile.{name} must be three finite numbers, got {vec!r}.")
+
+    @property
+    def mass(self) -> float:
+        return self.density * 4.0 / 3.0 * math.pi * self.radius ** 3
+
+
+def replace(cfg, **changes):
+    """dataclasses.replace that turns a bad field name into a ConfigError."""
+    names = {f.name for f in dataclasses.fields(cfg)}
+    unknown = sorted(set(changes) - names)
+    if unknown:
+        raise ConfigError(f"unknown {type(cfg).__name__} field {unknown[0]!r}; known: {', '.join(sorted(names))}.")
+    return dataclasses.replace(cfg, **changes)

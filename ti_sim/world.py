@@ -1,0 +1,531 @@
+"""The EDEM world: fields for elements, bonds and projectiles, and the per-substep megakernel.
+
+Static data (rest frames, stiffness, limits, masses) is uploaded once; dynamic state (pose,
+velocity, broken flags, energies) is advanced by `substep`, one kernel launch whose top-level
+loops build the neighbour grid, evaluate bonds, gather forces and integrate. Forces are
+gathered per element (no float atomics), so a CPU run is bit-for-bit repeatable.
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import taichi as ti
+
+from . import bonds as bondlib
+from .config import ConfigError, MaterialConfig, Projectile, SolverConfig
+from .contacts import CONTACT_STIFFNESS_FACTOR, contact_force, contact_stiffness, damping_coefficient, effective_radius
+from .rigid import quat_from_rotvec, quat_mul, vec3, vec4
+
+GROUND_RADIUS = 1.0e6
+"""Radius standing in for the rigid ground in r_eff = 2 r_i r_j / (r_i + r_j) (-> 2 r_i)."""
+
+STAGES = ("grid_clear", "grid_insert", "grid_sort", "bonds", "element_forces",
+          "projectile_forces", "integrate")
+"""Top-level loops of one substep, in order; the megakernel runs them in one launch."""
+
+
+@dataclass(frozen=True)
+class FrameStats:
+    """Totals at the end of a frame (read once per frame)."""
+    t: float
+    elements_alive: int
+    bonds_intact: int
+    bonds_broken: dict
+    kinetic_energy: float
+    elastic_energy: float
+    gravity_energy: float
+    grid_overflow: int
+
+
+@ti.data_oriented
+class World:
+    """Elements (spheres with pose), pore springs and projectiles of one scene.
+
+    packing: a Packing (positions, radii, volumes, bonds with area/centroid/polar moment).
+    kinematic: (N,) bool, elements whose motion is prescribed (anchored when their velocity
+    is zero); strength_scale: (B,) per-bond multiplier p of the break limits (1 = none)."""
+
+    def __init__(self, packing, material: MaterialConfig, solver: SolverConfig,
+                 kinematic=None, strength_scale=None):
+        self.material, self.solver = material, solver
+        n = packing.positions.shape[0]
+        mass, inertia = bondlib.element_mass_properties(packing.volumes, material.density)
+        kin = np.zeros(n, bool) if kinematic is None else np.asarray(kinematic, bool)
+        consts = bondlib.bond_constants(packing, material, mass, inertia, strength_scale)
+        self.n_elements, self.n_bonds = n, len(consts["pair"])
+        self.total_mass = float(mass.sum())
+        r_min = float(packing.radii.min())
+        k_ground = CONTACT_STIFFNESS_FACTOR * material.youngs_modulus * 2.0 * float(packing.radii.max())
+        self.omega_max = bondlib.stability_omega(packing, consts, mass, inertia, k_ground)
+        self.dt_limit = 2.0 / self.omega_max
+        if solver.dt is not None and solver.dt > self.dt_limit:
+            raise ConfigError(f"solver.dt = {solver.dt:.3g} s is above the stable limit "
+                              f"{self.dt_limit:.3g} s of this material and packing; use at most "
+                              f"{self.dt_limit:.3g} s or leave dt unset to sub-step automatically.")
+        self.dt_max = solver.dt if solver.dt is not None else solver.dt_safety * self.dt_limit
+        self.cell_size = 2.0 * float(packing.radii.max())
+        self._allocate(n, max(self.n_bonds, 1), solver)
+        self._upload(packing, mass, inertia, kin, consts)
+        self.min_radius = r_min
+        self.time = 0.0
+        self.projectiles_used = 0
+
+    # ------------------------------------------------------------------ fields
+    def _allocate(self, n, nb, solver):
+        f32, i32 = ti.f32, ti.i32
+        # static model
+        self.rest_position = ti.Vector.field(3, f32, n)
+        self.radius = ti.field(f32, n)
+        self.mass = ti.field(f32, n)
+        self.inv_mass = ti.field(f32, n)
+        self.inv_inertia = ti.field(f32, n)
+        self.inertia = ti.field(f32, n)
+        self.kinematic = ti.field(i32, n)
+        self.bond_offset = ti.field(i32, n + 1)  # element -> its bonds, CSR
+        self.bond_slot = ti.field(i32, 2 * nb)
+        self.bond_pair = ti.Vector.field(2, i32, nb)
+        self.rest_length = ti.field(f32, nb)
+        self.attach_i = ti.Vector.field(3, f32, nb)
+        self.attach_j = ti.Vector.field(3, f32, nb)
+        self.stiffness = ti.Vector.field(4, f32, nb)
+        self.damping = ti.Vector.field(4, f32, nb)
+        self.limit = ti.Vector.field(4, f32, nb)
+        # dynamic state
+        self.x = ti.Vector.field(3, f32, n)
+        self.v = ti.Vector.field(3, f32, n)
+        self.q = ti.Vector.field(4, f32, n)
+        self.w = ti.Vector.field(3, f32, n)
+        self.force = ti.Vector.field(3, f32, n)
+        self.torque = ti.Vector.field(3, f32, n)
+        self.kinetic = ti.field(f32, n)          # J, at the substep's start time
+        self.gravity_energy = ti.field(f32, n)   # J, -m g.x
+        self.contact_energy = ti.field(f32, n)   # J, this element's share
+        self.bond_state = ti.field(i32, nb)      # 0 intact, else the break mode
+        self.bond_force = ti.Vector.field(3, f32, nb)  # on element i; j gets the negative
+        self.bond_torque_i = ti.Vector.field(3, f32, nb)
+        self.bond_torque_j = ti.Vector.field(3, f32, nb)
+        self.bond_energy = ti.field(f32, nb)
+        # projectiles (rigid balls; spin ignored)
+        p = solver.max_projectiles
+        self.n_projectiles = p
+        self.proj_x = ti.Vector.field(3, f32, p)
+        self.proj_v = ti.Vector.field(3, f32, p)
+        self.proj_radius = ti.field(f32, p)
+        self.proj_mass = ti.field(f32, p)
+        self.proj_active = ti.field(i32, p)
+        self.proj_force = ti.Vector.field(3, f32, p)
+        self.proj_kinetic = ti.field(f32, p)
+        # hashed neighbour grid
+        self.table_size = 1 << max(4, int(math.ceil(math.log2(2 * n))))
+        self.cell_capacity = solver.cell_capacity
+        self.cell_count = ti.field(i32, self.table_size)
+        self.cell_items = ti.field(i32, (self.table_size, solver.cell_capacity))
+        # run-time parameters (0-D, so sliders never recompile)
+        self.gravity = ti.Vector.field(3, f32, ())
+        self.youngs_modulus = ti.field(f32, ())
+        self.contact_zeta = ti.field(f32, ())
+        self.friction = ti.field(f32, ())
+        self.global_damping = ti.field(f32, ())
+        # diagnostics
+        self.broken_count = ti.field(i32, len(bondlib.MODES) + 1)
+        self.grid_overflow = ti.field(i32, ())
+        cap = solver.break_log_capacity
+        self.log_capacity = cap
+        self.log_count = ti.field(i32, ())
+        self.log_bond = ti.field(i32, cap)
+        self.log_mode = ti.field(i32, cap)
+        self.log_time = ti.field(f32, cap)
+        self.log_position = ti.Vector.field(3, f32, cap)
+        self.totals = ti.field(f32, 4)  # kinetic, bond energy, contact energy, gravity energy
+        self.intact_total = ti.field(i32, ())
+
+    def _upload(self, packing, mass, inertia, kin, consts):
+        n = self.n_elements
+        pos = packing.positions.astype(np.float32)
+        self.rest_position.from_numpy(pos)
+        self.radius.from_numpy(packing.radii.astype(np.float32))
+        self.mass.from_numpy(mass.astype(np.float32))
+        self.inertia.from_numpy(inertia.astype(np.float32))
+        self.inv_mass.from_numpy(np.where(kin, 0.0, 1.0 / mass).astype(np.float32))
+        self.inv_inertia.from_numpy(np.where(kin, 0.0, 1.0 / inertia).astype(np.float32))
+        self.kinematic.from_numpy(kin.astype(np.int32))
+        if self.n_bonds:
+            pair = consts["pair"]
+            ends = np.concatenate([pair[:, 0], pair[:, 1]])
+            ids = np.concatenate([np.arange(self.n_bonds)] * 2)
+            order = np.lexsort((ids, ends))  # per element, bonds in index order: deterministic sums
+            offset = np.zeros(n + 1, np.int32)
+            np.cumsum(np.bincount(ends, minlength=n), out=offset[1:])
+            self.bond_offset.from_numpy(offset)
+            self.bond_slot.from_numpy(ids[order].astype(np.int32))
+            self.bond_pair.from_numpy(pair)
+            for name in ("rest_length", "attach_i", "attach_j", "stiffness", "damping", "limit"):
+                getattr(self, name).from_numpy(consts[name])
+        else:
+            self.bond_offset.from_numpy(np.zeros(n + 1, np.int32))
+        self.initial = {"x": pos, "v": np.zeros((n, 3), np.float32),
+                        "q": np.tile(np.array([1, 0, 0, 0], np.float32), (n, 1)),
+                        "w": np.zeros((n, 3), np.float32)}
+        self.set_parameters()
+        self.reset()
+
+    # ------------------------------------------------------------------ host API
+    def set_parameters(self, gravity=None, youngs_modulus=None, restitution=None, friction=None,
+                       global_damping=None):
+        """Run-time knobs (0-D fields). Contact stiffness follows E; bonds keep their own."""
+        m, s = self.material, self.solver
+        self.gravity[None] = gravity if gravity is not None else s.gravity
+        self.youngs_modulus[None] = youngs_modulus if youngs_modulus is not None else m.youngs_modulus
+        e = restitution if restitution is not None else m.restitution
+        self.contact_zeta[None] = -math.log(e) / math.sqrt(math.pi ** 2 + math.log(e) ** 2)
+        self.friction[None] = friction if friction is not None else m.friction
+        self.global_damping[None] = global_damping if global_damping is not None else s.global_damping
+
+    def reset(self):
+        """Back to the rest state: all bonds intact, no projectiles, t = 0."""
+        for name, value in self.initial.items():
+            getattr(self, name).from_numpy(value)
+        self._reset_state()
+        self.time = 0.0
+        self.projectiles_used = 0
+
+    @ti.kernel
+    def _reset_state(self):
+        for b in self.bond_state:
+            self.bond_state[b] = bondlib.INTACT
+            self.bond_energy[b] = 0.0
+        for p in self.proj_active:
+            self.proj_active[p] = 0
+            self.proj_kinetic[p] = 0.0
+        for i in self.kinetic:
+            self.kinetic[i] = 0.0
+            self.contact_energy[i] = 0.0
+            self.gravity_energy[i] = 0.0
+        for k in self.broken_count:
+            self.broken_count[k] = 0
+        self.log_count[None] = 0
+        self.grid_overflow[None] = 0
+
+    def set_state(self, x=None, v=None, q=None, w=None):
+        """Overwrite element state from numpy arrays (tests, prescribed kinematics)."""
+        for name, value in (("x", x), ("v", v), ("q", q), ("w", w)):
+            if value is not None:
+                getattr(self, name).from_numpy(np.ascontiguousarray(value, np.float32))
+
+    def throw(self, projectile: Projectile):
+        """Activate a projectile slot (the oldest one is reused when the pool is full)."""
+        slot = self.projectiles_used % self.n_projectiles
+        self.projectiles_used += 1
+        self._spawn(slot, ti.Vector(projectile.position), ti.Vector(projectile.velocity),
+                    projectile.radius, projectile.mass)
+        return slot
+
+    @ti.kernel
+    def _spawn(self, slot: ti.i32, position: vec3, velocity: vec3, radius: ti.f32, mass: ti.f32):
+        self.proj_x[slot] = position
+        self.proj_v[slot] = velocity
+        self.proj_radius[slot] = radius
+        self.proj_mass[slot] = mass
+        self.proj_active[slot] = 1
+        self.proj_force[slot] = vec3(0.0)
+
+    def substeps_for(self, frame_dt: float) -> tuple[int, float]:
+        """(count, dt) of equal substeps covering frame_dt without exceeding dt_max."""
+        count = max(1, int(math.ceil(frame_dt / self.dt_max - 1e-9)))
+        return count, frame_dt / count
+
+    def advance(self, duration: float, megakernel: bool = True):
+        """Advance by `duration` seconds in equal stable substeps (no host sync inside)."""
+        count, dt = self.substeps_for(duration)
+        step = self.substep if megakernel else self.substep_separate
+        for _ in range(count):
+            step(dt, self.time)
+            self.time += dt
+        return count
+
+    def substep_separate(self, dt, t):
+        """The same stages as `substep`, one kernel launch each (benchmark baseline)."""
+        for stage in self._stage_kernels:
+            stage(dt, t)
+
+    # ------------------------------------------------------------------ the substep
+    @ti.func
+    def cell_of(self, p):
+        return ti.floor(p / self.cell_size, ti.i32)
+
+    @ti.func
+    def bucket_of(self, c):
+        h = (c[0] * 73856093) ^ (c[1] * 19349663) ^ (c[2] * 83492791)
+        return h & (self.table_size - 1)
+
+    @ti.func
+    def stage_grid_clear(self, dt: ti.f32, t: ti.f32):
+        for h in self.cell_count:
+            self.cell_count[h] = 0
+
+    @ti.func
+    def stage_grid_insert(self, dt: ti.f32, t: ti.f32):
+        for i in self.x:
+            h = self.bucket_of(self.cell_of(self.x[i]))
+            slot = ti.atomic_add(self.cell_count[h], 1)
+            if slot < self.cell_capacity:
+                self.cell_items[h, slot] = i
+            else:
+                ti.atomic_add(self.grid_overflow[None], 1)
+
+    @ti.func
+    def stage_grid_sort(self, dt: ti.f32, t: ti.f32):
+        # insertion order depends on threads; sorting each bucket makes force sums repeatable
+        for h in self.cell_count:
+            count = ti.min(self.cell_count[h], self.cell_capacity)
+            for a in range(1, count):
+                key = self.cell_items[h, a]
+                b = a - 1
+                while b >= 0 and self.cell_items[h, b] > key:
+                    self.cell_items[h, b + 1] = self.cell_items[h, b]
+                    b -= 1
+                self.cell_items[h, b + 1] = key
+
+    @ti.func
+    def stage_bonds(self, dt: ti.f32, t: ti.f32):
+        for b in range(self.n_bonds):
+            force, torque_i, torque_j, energy = vec3(0.0), vec3(0.0), vec3(0.0), 0.0
+            if self.bond_state[b] == bondlib.INTACT:
+                i, j = self.bond_pair[b][0], self.bond_pair[b][1]
+                force, torque_i, torque_j, energy, measures = bondlib.bond_response(
+                    self.x[i], self.x[j], self.q[i], self.q[j], self.v[i], self.v[j],
+                    self.w[i], self.w[j], self.attach_i[b], self.attach_j[b],
+                    self.rest_length[b], self.stiffness[b], self.damping[b])
+                ratio = measures / self.limit[b]
+                mode = 0
+                worst = 1.0
+                for k in ti.static(range(4)):
+                    if ratio[k] > worst:
+                        worst = ratio[k]
+                        mode = k + 1
+                if mode != 0:
+                    self.bond_state[b] = mode
+                    force, torque_i, torque_j, energy = vec3(0.0), vec3(0.0), vec3(0.0), 0.0
+                    ti.atomic_add(self.broken_count[mode], 1)
+                    slot = ti.atomic_add(self.log_count[None], 1)
+                    if slot < self.log_capacity:
+                        self.log_bond[slot] = b
+                        self.log_mode[slot] = mode
+                        self.log_time[slot] = t
+                        self.log_position[slot] = 0.5 * (self.x[i] + self.x[j])
+            self.bond_force[b] = force
+            self.bond_torque_i[b] = torque_i
+            self.bond_torque_j[b] = torque_j
+            self.bond_energy[b] = energy
+
+    @ti.func
+    def bonded_intact(self, i, j):
+        found = False
+        for k in range(self.bond_offset[i], self.bond_offset[i + 1]):
+            b = self.bond_slot[k]
+            pair = self.bond_pair[b]
+            if (pair[0] == j or pair[1] == j) and self.bond_state[b] == bondlib.INTACT:
+                found = True
+        return found
+
+    @ti.func
+    def element_projectile_contact(self, i, p):
+        """Contact of element i with projectile p: (force on i, torque on i, energy)."""
+        force, torque, energy = vec3(0.0), vec3(0.0), 0.0
+        delta = self.proj_x[p] - self.x[i]
+        dist = delta.norm()
+        overlap = self.radius[i] + self.proj_radius[p] - dist
+        if overlap > 0.0 and dist > 1e-9:
+            normal = delta / dist
+            r_eff = effective_radius(self.radius[i], self.proj_radius[p])
+            k = contact_stiffness(self.youngs_modulus[None], r_eff)
+            eta = damping_coefficient(k, 1.0 / self.mass[i], 1.0 / self.proj_mass[p], self.contact_zeta[None])
+            arm_i = normal * (self.radius[i] - 0.5 * overlap)
+            arm_p = -normal * (self.proj_radius[p] - 0.5 * overlap)
+            force, torque, energy = contact_force(normal, overlap, arm_i, arm_p, self.v[i], self.proj_v[p],
+                                                  self.w[i], vec3(0.0), k, eta, self.friction[None])
+        return force, torque, energy
+
+    @ti.func
+    def ground_contact(self, x, v, w, radius, inv_mass):
+        force, torque, energy = vec3(0.0), vec3(0.0), 0.0
+        overlap = radius - x[1]
+        if ti.static(self.solver.ground):
+            if overlap > 0.0:
+                normal = vec3(0.0, -1.0, 0.0)
+                k = contact_stiffness(self.youngs_modulus[None], effective_radius(radius, GROUND_RADIUS))
+                eta = damping_coefficient(k, inv_mass, 0.0, self.contact_zeta[None])
+                arm = normal * (radius - 0.5 * overlap)
+                force, torque, energy = contact_force(normal, overlap, arm, vec3(0.0), v, vec3(0.0), w,
+                                                      vec3(0.0), k, eta, self.friction[None])
+        return force, torque, energy
+
+    @ti.func
+    def stage_element_forces(self, dt: ti.f32, t: ti.f32):
+        for i in self.x:
+            xi, ri = self.x[i], self.radius[i]
+            force = self.mass[i] * self.gravity[None]
+            torque = vec3(0.0)
+            for k in range(self.bond_offset[i], self.bond_offset[i + 1]):
+                b = self.bond_slot[k]
+                if self.bond_pair[b][0] == i:
+                    force += self.bond_force[b]
+                    torque += self.bond_torque_i[b]
+                else:
+                    force -= self.bond_force[b]
+                    torque += self.bond_torque_j[b]
+            energy = 0.0
+            home = self.cell_of(xi)
+            for n in range(27):
+                cell = home + ti.Vector([n // 9 - 1, (n // 3) % 3 - 1, n % 3 - 1])
+                h = self.bucket_of(cell)
+                for s in range(ti.min(self.cell_count[h], self.cell_capacity)):
+                    j = self.cell_items[h, s]
+                    if j == i:
+                        continue
+                    xj = self.x[j]
+                    if (self.cell_of(xj) != cell).any():  # another cell hashed to this bucket
+                        continue
+                    delta = xj - xi
+                    dist = delta.norm()
+                    overlap = ri + self.radius[j] - dist
+                    if overlap > 0.0 and dist > 1e-9 and not self.bonded_intact(i, j):
+                        normal = delta / dist
+                        k_cn = contact_stiffness(self.youngs_modulus[None], effective_radius(ri, self.radius[j]))
+                        eta = damping_coefficient(k_cn, 1.0 / self.mass[i], 1.0 / self.mass[j], self.contact_zeta[None])
+                        arm_i = normal * (ri - 0.5 * overlap)
+                        arm_j = -normal * (self.radius[j] - 0.5 * overlap)
+                        f, tq, e = contact_force(normal, overlap, arm_i, arm_j, self.v[i], self.v[j],
+                                                 self.w[i], self.w[j], k_cn, eta, self.friction[None])
+                        force += f
+                        torque += tq
+                        energy += 0.5 * e
+            f, tq, e = self.ground_contact(xi, self.v[i], self.w[i], ri, 1.0 / self.mass[i])
+            force += f
+            torque += tq
+            energy += e
+            for p in range(self.n_projectiles):
+                if self.proj_active[p]:
+                    f, tq, e = self.element_projectile_contact(i, p)
+                    force += f
+                    torque += tq
+                    energy += e
+            self.force[i] = force
+            self.torque[i] = torque
+            self.contact_energy[i] = energy
+
+    @ti.func
+    def stage_projectile_forces(self, dt: ti.f32, t: ti.f32):
+        for p in self.proj_x:
+            force = vec3(0.0)
+            if self.proj_active[p]:
+                force = self.proj_mass[p] * self.gravity[None]
+                reach = self.proj_radius[p] + 0.5 * self.cell_size
+                lo = self.cell_of(self.proj_x[p] - reach)
+                hi = self.cell_of(self.proj_x[p] + reach)
+                for cx, cy, cz in ti.ndrange((lo[0], hi[0] + 1), (lo[1], hi[1] + 1), (lo[2], hi[2] + 1)):
+                    cell = ti.Vector([cx, cy, cz])
+                    h = self.bucket_of(cell)
+                    for s in range(ti.min(self.cell_count[h], self.cell_capacity)):
+                        i = self.cell_items[h, s]
+                        if (self.cell_of(self.x[i]) == cell).all():
+                            f, _, _ = self.element_projectile_contact(i, p)
+                            force -= f
+                f, _, _ = self.ground_contact(self.proj_x[p], self.proj_v[p], vec3(0.0),
+                                              self.proj_radius[p], 1.0 / self.proj_mass[p])
+                force += f
+            self.proj_force[p] = force
+
+    @ti.func
+    def stage_integrate(self, dt: ti.f32, t: ti.f32):
+        # symplectic Euler: v(t+dt) from F(t), then x(t+dt) from v(t+dt); q by the exp map
+        for i in self.x:
+            v_old, w_old = self.v[i], self.w[i]
+            v_new, w_new = v_old, w_old
+            if not self.kinematic[i]:
+                damp = 1.0 / (1.0 + self.global_damping[None] * dt)
+                v_new = (v_old + dt * self.inv_mass[i] * self.force[i]) * damp
+                w_new = (w_old + dt * self.inv_inertia[i] * self.torque[i]) * damp
+            # energies at time t use the average of the half-step velocities around t
+            v_mid, w_mid = 0.5 * (v_old + v_new), 0.5 * (w_old + w_new)
+            self.kinetic[i] = 0.5 * (self.mass[i] * v_mid.norm_sqr() + self.inertia[i] * w_mid.norm_sqr())
+            self.gravity_energy[i] = -self.mass[i] * self.gravity[None].dot(self.x[i])
+            self.v[i] = v_new
+            self.w[i] = w_new
+            self.x[i] += dt * v_new
+            self.q[i] = quat_mul(quat_from_rotvec(w_new * dt), self.q[i]).normalized()
+        for p in self.proj_x:
+            if self.proj_active[p]:
+                v_old = self.proj_v[p]
+                v_new = v_old + dt * self.proj_force[p] / self.proj_mass[p]
+                self.proj_kinetic[p] = 0.5 * self.proj_mass[p] * (0.5 * (v_old + v_new)).norm_sqr()
+                self.proj_v[p] = v_new
+                self.proj_x[p] += dt * v_new
+
+    @ti.kernel
+    def substep(self, dt: ti.f32, t: ti.f32):
+        """One substep in one launch; each stage is a top-level (parallel) loop."""
+        self.stage_grid_clear(dt, t)
+        self.stage_grid_insert(dt, t)
+        self.stage_grid_sort(dt, t)
+        self.stage_bonds(dt, t)
+        self.stage_element_forces(dt, t)
+        self.stage_projectile_forces(dt, t)
+        self.stage_integrate(dt, t)
+
+    @property
+    def _stage_kernels(self):
+        if not hasattr(self, "_stage_kernel_cache"):
+            def make(stage):
+                @ti.kernel
+                def run(dt: ti.f32, t: ti.f32):
+                    stage(dt, t)
+                return run
+            self._stage_kernel_cache = [make(getattr(self, "stage_" + s)) for s in STAGES]
+        return self._stage_kernel_cache
+
+    # ------------------------------------------------------------------ diagnostics
+    @ti.kernel
+    def _reduce(self):
+        for k in self.totals:
+            self.totals[k] = 0.0
+        self.intact_total[None] = 0
+        for i in self.x:
+            self.totals[0] += self.kinetic[i]
+            self.totals[2] += self.contact_energy[i]
+            self.totals[3] += self.gravity_energy[i]
+        for p in self.proj_x:
+            if self.proj_active[p]:
+                self.totals[0] += self.proj_kinetic[p]
+        for b in range(self.n_bonds):
+            self.totals[1] += self.bond_energy[b]
+            if self.bond_state[b] == bondlib.INTACT:
+                self.intact_total[None] += 1
+
+    def stats(self) -> FrameStats:
+        """Totals for the current state: energies are those at the start of the last substep."""
+        self._reduce()
+        totals = self.totals.to_numpy().astype(np.float64)
+        broken = self.broken_count.to_numpy()
+        return FrameStats(
+            t=self.time, elements_alive=self.n_elements, bonds_intact=int(self.intact_total[None]),
+            bonds_broken={name: int(broken[k + 1]) for k, name in enumerate(bondlib.MODES)},
+            kinetic_energy=float(totals[0]), elastic_energy=float(totals[1] + totals[2]),
+            gravity_energy=float(totals[3]), grid_overflow=int(self.grid_overflow[None]))
+
+    def break_log(self) -> dict:
+        """Logged breaks sorted by (time, bond): bond, mode name, time (s), position (m)."""
+        count = min(int(self.log_count[None]), self.log_capacity)
+        bond = self.log_bond.to_numpy()[:count]
+        time = self.log_time.to_numpy()[:count]
+        order = np.lexsort((bond, time))
+        return {"bond": bond[order], "mode": [bondlib.MODES[m - 1] for m in self.log_mode.to_numpy()[:count][order]],
+                "time": time[order], "position": self.log_position.to_numpy()[:count][order]}
+
+    def state(self) -> dict:
+        """Element and projectile state as numpy arrays (one sync; not for the frame loop)."""
+        return {"x": self.x.to_numpy(), "v": self.v.to_numpy(), "q": self.q.to_numpy(),
+                "w": self.w.to_numpy(), "bond_state": self.bond_state.to_numpy()[:self.n_bonds],
+                "proj_x": self.proj_x.to_numpy(), "proj_v": self.proj_v.to_numpy(),
+                "proj_active": self.proj_active.to_numpy()}
