@@ -84,40 +84,67 @@ def stability_omega(packing, bonds, mass, inertia, contact_stiffness):
 
 
 @ti.func
-def bond_response(x_i, x_j, q_i, q_j, v_i, v_j, w_i, w_j, attach_i, attach_j,
+def _inverse_jacobian_coefficient(angle):
+    """c(theta) in J_l^-1(theta) = I - [theta]x / 2 + c [theta]x^2 (SO(3) log-map derivative)."""
+    c = 1.0 / 12.0 + angle * angle / 720.0
+    if angle > 1e-2:
+        c = 1.0 / (angle * angle) - (1.0 + ti.cos(angle)) / (2.0 * angle * ti.sin(angle))
+    return c
+
+
+@ti.func
+def bond_response(u_i, u_j, rest_offset, q_i, q_j, v_i, v_j, w_i, w_j, attach_i, attach_j,
                   rest_length, stiffness, damping):
     """Pore-spring force on i, torques on i and j, elastic energy and the four break measures.
 
-    Seed eq. F^p_KI = -k^p dx_KI, generalised: dx is the gap between the two attachment
-    points (both at the face centroid at rest), split along the current bond axis into
-    stretch and shear; the relative rotation (log map of q_i^-1 q_j) splits into twist
-    about the axis and bending across it. Units: N, N m, J; strains and angles in rad."""
+    Seed eq. F^p_KI = -k^p dx_KI, generalised: dx is the gap g between the two attachment
+    points (both at the face centroid at rest), split along the current bond axis n into
+    stretch s and shear h; the relative rotation theta = log(R_j R_i^T) splits into twist
+    about n and bending across it. Energy
+        U = 1/2 (k_n s^2 + k_s |h|^2 + k_b |theta_b|^2 + k_t theta_t^2),
+    and the elastic forces and torques are its exact gradient (n depends on the centres,
+    theta on both rotations through the log-map Jacobian), so the network conserves energy,
+    momentum and angular momentum exactly. Damping acts at the midpoint of the attachment
+    points. Units: N, N m, J; strains and angles in rad."""
     arm_i = quat_rotate(q_i, attach_i)
     arm_j = quat_rotate(q_j, attach_j)
-    gap = (x_j + arm_j) - (x_i + arm_i)
-    axis = (x_j - x_i).normalized()
+    # from displacements u and the rest offset x0_j - x0_i: exact zero gap at rest in float32
+    gap = (u_j - u_i) + (arm_j - attach_j) - (arm_i - attach_i)
+    centre_line = rest_offset + (u_j - u_i)
+    length = centre_line.norm()
+    axis = centre_line / length
     stretch = gap.dot(axis)
     shear = gap - stretch * axis
-    gap_rate = (v_j + w_j.cross(arm_j)) - (v_i + w_i.cross(arm_i))
-    stretch_rate = gap_rate.dot(axis)
-    shear_rate = gap_rate - stretch_rate * axis
-    force = (stiffness[0] * stretch + damping[0] * stretch_rate) * axis \
-        + stiffness[1] * shear + damping[1] * shear_rate
+    k_n, k_s, k_b, k_t = stiffness[0], stiffness[1], stiffness[2], stiffness[3]
 
     rotation = quat_rotate(q_i, quat_to_rotvec(quat_mul(quat_conj(q_i), q_j)))
     twist = rotation.dot(axis)
     bend = rotation - twist * axis
+    moment = k_b * bend + k_t * twist * axis  # dU/dtheta
+
+    spring = k_n * stretch * axis + k_s * shear  # dU/dgap
+    # dU/dn through the axis: (k_n - k_s) s h + (k_t - k_b) theta_t theta_b, over the length
+    axis_term = ((k_n - k_s) * stretch * shear + (k_t - k_b) * twist * bend) / length
+    angle = rotation.norm()
+    c = _inverse_jacobian_coefficient(angle)
+    half_turn = 0.5 * rotation.cross(moment)
+    second = c * rotation.cross(rotation.cross(moment))
+    force = spring + axis_term
+    torque_i = arm_i.cross(spring) + moment - half_turn + second
+    torque_j = -arm_j.cross(spring) - (moment + half_turn + second)
+
+    gap_rate = (v_j + w_j.cross(arm_j)) - (v_i + w_i.cross(arm_i))
+    stretch_rate = gap_rate.dot(axis)
+    drag = damping[0] * stretch_rate * axis + damping[1] * (gap_rate - stretch_rate * axis)
     spin = w_j - w_i
     twist_rate = spin.dot(axis)
-    bend_rate = spin - twist_rate * axis
-    moment = stiffness[2] * bend + damping[2] * bend_rate \
-        + (stiffness[3] * twist + damping[3] * twist_rate) * axis
+    drag_moment = damping[2] * (spin - twist_rate * axis) + damping[3] * twist_rate * axis
+    force += drag
+    torque_i += (arm_i + 0.5 * gap).cross(drag) + drag_moment
+    torque_j += -(arm_j - 0.5 * gap).cross(drag) - drag_moment
 
-    # force acts at the midpoint of the two attachment points: angular momentum is conserved
-    torque_i = (arm_i + 0.5 * gap).cross(force) + moment
-    torque_j = -(arm_j - 0.5 * gap).cross(force) - moment
-    energy = 0.5 * (stiffness[0] * stretch * stretch + stiffness[1] * shear.norm_sqr()
-                    + stiffness[2] * bend.norm_sqr() + stiffness[3] * twist * twist)
+    energy = 0.5 * (k_n * stretch * stretch + k_s * shear.norm_sqr()
+                    + k_b * bend.norm_sqr() + k_t * twist * twist)
     measures = ti.Vector([ti.max(stretch, 0.0) / rest_length, shear.norm() / rest_length,
                           bend.norm(), ti.abs(twist)])
     return force, torque_i, torque_j, energy, measures

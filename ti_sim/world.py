@@ -85,6 +85,7 @@ class World:
         self.bond_offset = ti.field(i32, n + 1)  # element -> its bonds, CSR
         self.bond_slot = ti.field(i32, 2 * nb)
         self.bond_pair = ti.Vector.field(2, i32, nb)
+        self.rest_offset = ti.Vector.field(3, f32, nb)  # x0_j - x0_i, m
         self.rest_length = ti.field(f32, nb)
         self.attach_i = ti.Vector.field(3, f32, nb)
         self.attach_j = ti.Vector.field(3, f32, nb)
@@ -92,7 +93,9 @@ class World:
         self.damping = ti.Vector.field(4, f32, nb)
         self.limit = ti.Vector.field(4, f32, nb)
         # dynamic state
-        self.x = ti.Vector.field(3, f32, n)
+        # displacement from the rest position, m: stored instead of the position so that small
+        # motions far from the origin keep float32 precision (x += v dt would round them away)
+        self.u = ti.Vector.field(3, f32, n)
         self.v = ti.Vector.field(3, f32, n)
         self.q = ti.Vector.field(4, f32, n)
         self.w = ti.Vector.field(3, f32, n)
@@ -160,11 +163,13 @@ class World:
             self.bond_offset.from_numpy(offset)
             self.bond_slot.from_numpy(ids[order].astype(np.int32))
             self.bond_pair.from_numpy(pair)
+            self.rest_offset.from_numpy((packing.positions[pair[:, 1]].astype(np.float64)
+                                         - packing.positions[pair[:, 0]]).astype(np.float32))
             for name in ("rest_length", "attach_i", "attach_j", "stiffness", "damping", "limit"):
                 getattr(self, name).from_numpy(consts[name])
         else:
             self.bond_offset.from_numpy(np.zeros(n + 1, np.int32))
-        self.initial = {"x": pos, "v": np.zeros((n, 3), np.float32),
+        self.initial = {"u": np.zeros((n, 3), np.float32), "v": np.zeros((n, 3), np.float32),
                         "q": np.tile(np.array([1, 0, 0, 0], np.float32), (n, 1)),
                         "w": np.zeros((n, 3), np.float32)}
         self.set_parameters()
@@ -209,7 +214,9 @@ class World:
 
     def set_state(self, x=None, v=None, q=None, w=None):
         """Overwrite element state from numpy arrays (tests, prescribed kinematics)."""
-        for name, value in (("x", x), ("v", v), ("q", q), ("w", w)):
+        if x is not None:
+            self.u.from_numpy(np.ascontiguousarray(x - self.rest_position.to_numpy(), np.float32))
+        for name, value in (("v", v), ("q", q), ("w", w)):
             if value is not None:
                 getattr(self, name).from_numpy(np.ascontiguousarray(value, np.float32))
 
@@ -251,6 +258,10 @@ class World:
 
     # ------------------------------------------------------------------ the substep
     @ti.func
+    def position(self, i):
+        return self.rest_position[i] + self.u[i]
+
+    @ti.func
     def cell_of(self, p):
         return ti.floor(p / self.cell_size, ti.i32)
 
@@ -266,8 +277,8 @@ class World:
 
     @ti.func
     def stage_grid_insert(self, dt: ti.f32, t: ti.f32):
-        for i in self.x:
-            h = self.bucket_of(self.cell_of(self.x[i]))
+        for i in self.u:
+            h = self.bucket_of(self.cell_of(self.position(i)))
             slot = ti.atomic_add(self.cell_count[h], 1)
             if slot < self.cell_capacity:
                 self.cell_items[h, slot] = i
@@ -294,7 +305,7 @@ class World:
             if self.bond_state[b] == bondlib.INTACT:
                 i, j = self.bond_pair[b][0], self.bond_pair[b][1]
                 force, torque_i, torque_j, energy, measures = bondlib.bond_response(
-                    self.x[i], self.x[j], self.q[i], self.q[j], self.v[i], self.v[j],
+                    self.u[i], self.u[j], self.rest_offset[b], self.q[i], self.q[j], self.v[i], self.v[j],
                     self.w[i], self.w[j], self.attach_i[b], self.attach_j[b],
                     self.rest_length[b], self.stiffness[b], self.damping[b])
                 ratio = measures / self.limit[b]
@@ -313,7 +324,7 @@ class World:
                         self.log_bond[slot] = b
                         self.log_mode[slot] = mode
                         self.log_time[slot] = t
-                        self.log_position[slot] = 0.5 * (self.x[i] + self.x[j])
+                        self.log_position[slot] = 0.5 * (self.position(i) + self.position(j))
             self.bond_force[b] = force
             self.bond_torque_i[b] = torque_i
             self.bond_torque_j[b] = torque_j
@@ -333,7 +344,7 @@ class World:
     def element_projectile_contact(self, i, p):
         """Contact of element i with projectile p: (force on i, torque on i, energy)."""
         force, torque, energy = vec3(0.0), vec3(0.0), 0.0
-        delta = self.proj_x[p] - self.x[i]
+        delta = self.proj_x[p] - self.position(i)
         dist = delta.norm()
         overlap = self.radius[i] + self.proj_radius[p] - dist
         if overlap > 0.0 and dist > 1e-9:
@@ -363,8 +374,8 @@ class World:
 
     @ti.func
     def stage_element_forces(self, dt: ti.f32, t: ti.f32):
-        for i in self.x:
-            xi, ri = self.x[i], self.radius[i]
+        for i in self.u:
+            xi, ri = self.position(i), self.radius[i]
             force = self.mass[i] * self.gravity[None]
             torque = vec3(0.0)
             for k in range(self.bond_offset[i], self.bond_offset[i + 1]):
@@ -384,7 +395,7 @@ class World:
                     j = self.cell_items[h, s]
                     if j == i:
                         continue
-                    xj = self.x[j]
+                    xj = self.position(j)
                     if (self.cell_of(xj) != cell).any():  # another cell hashed to this bucket
                         continue
                     delta = xj - xi
@@ -429,7 +440,7 @@ class World:
                     h = self.bucket_of(cell)
                     for s in range(ti.min(self.cell_count[h], self.cell_capacity)):
                         i = self.cell_items[h, s]
-                        if (self.cell_of(self.x[i]) == cell).all():
+                        if (self.cell_of(self.position(i)) == cell).all():
                             f, _, _ = self.element_projectile_contact(i, p)
                             force -= f
                 f, _, _ = self.ground_contact(self.proj_x[p], self.proj_v[p], vec3(0.0),
@@ -440,7 +451,7 @@ class World:
     @ti.func
     def stage_integrate(self, dt: ti.f32, t: ti.f32):
         # symplectic Euler: v(t+dt) from F(t), then x(t+dt) from v(t+dt); q by the exp map
-        for i in self.x:
+        for i in self.u:
             v_old, w_old = self.v[i], self.w[i]
             v_new, w_new = v_old, w_old
             if not self.kinematic[i]:
@@ -450,10 +461,10 @@ class World:
             # energies at time t use the average of the half-step velocities around t
             v_mid, w_mid = 0.5 * (v_old + v_new), 0.5 * (w_old + w_new)
             self.kinetic[i] = 0.5 * (self.mass[i] * v_mid.norm_sqr() + self.inertia[i] * w_mid.norm_sqr())
-            self.gravity_energy[i] = -self.mass[i] * self.gravity[None].dot(self.x[i])
+            self.gravity_energy[i] = -self.mass[i] * self.gravity[None].dot(self.position(i))
             self.v[i] = v_new
             self.w[i] = w_new
-            self.x[i] += dt * v_new
+            self.u[i] += dt * v_new
             self.q[i] = quat_mul(quat_from_rotvec(w_new * dt), self.q[i]).normalized()
         for p in self.proj_x:
             if self.proj_active[p]:
@@ -491,7 +502,7 @@ class World:
         for k in self.totals:
             self.totals[k] = 0.0
         self.intact_total[None] = 0
-        for i in self.x:
+        for i in self.u:
             self.totals[0] += self.kinetic[i]
             self.totals[2] += self.contact_energy[i]
             self.totals[3] += self.gravity_energy[i]
@@ -525,7 +536,7 @@ class World:
 
     def state(self) -> dict:
         """Element and projectile state as numpy arrays (one sync; not for the frame loop)."""
-        return {"x": self.x.to_numpy(), "v": self.v.to_numpy(), "q": self.q.to_numpy(),
+        return {"x": self.rest_position.to_numpy() + self.u.to_numpy(), "v": self.v.to_numpy(), "q": self.q.to_numpy(),
                 "w": self.w.to_numpy(), "bond_state": self.bond_state.to_numpy()[:self.n_bonds],
                 "proj_x": self.proj_x.to_numpy(), "proj_v": self.proj_v.to_numpy(),
                 "proj_active": self.proj_active.to_numpy()}

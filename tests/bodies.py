@@ -1,0 +1,37 @@
+"""Small bodies with closed-form geometry for physics tests: regular lattices of cubes."""
+from types import SimpleNamespace
+
+import numpy as np
+
+
+def lattice(shape, spacing, origin=(0.0, 0.0, 0.0)):
+    """Cubic cells of edge `spacing` on a (nx, ny, nz) grid, bonded face to face: face area
+    spacing^2, polar moment of a square spacing^4 / 6, volume spacing^3."""
+    nx, ny, nz = shape
+    idx = np.arange(nx * ny * nz).reshape(shape)
+    grid = np.stack(np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij"), -1)
+    pos = (grid.reshape(-1, 3) * spacing + np.asarray(origin)).astype(np.float32)
+    pairs = []
+    for axis in range(3):
+        a = np.take(idx, range(shape[axis] - 1), axis=axis).ravel()
+        b = np.take(idx, range(1, shape[axis]), axis=axis).ravel()
+        pairs.append(np.stack([a, b], 1))
+    bonds = np.concatenate(pairs).astype(np.int32)
+    bonds = bonds[np.lexsort((bonds[:, 1], bonds[:, 0]))]
+    nb = len(bonds)
+    return SimpleNamespace(
+        positions=pos, radii=np.full(len(pos), 0.5 * spacing, np.float32),
+        volumes=np.full(len(pos), spacing ** 3), bonds=bonds,
+        bond_area=np.full(nb, spacing ** 2, np.float32),
+        bond_centroid=(0.5 * (pos[bonds[:, 0]] + pos[bonds[:, 1]])).astype(np.float32),
+        bond_polar_moment=np.full(nb, spacing ** 4 / 6.0, np.float32))
+
+
+def spheres(positions, radius):
+    """Unbonded elements of one radius (cells of the sphere's volume)."""
+    pos = np.asarray(positions, np.float32)
+    return SimpleNamespace(
+        positions=pos, radii=np.full(len(pos), radius, np.float32),
+        volumes=np.full(len(pos), 4.0 / 3.0 * np.pi * radius ** 3), bonds=np.zeros((0, 2), np.int32),
+        bond_area=np.zeros(0, np.float32), bond_centroid=np.zeros((0, 3), np.float32),
+        bond_polar_moment=np.zeros(0, np.float32))

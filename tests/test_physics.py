@@ -1,0 +1,197 @@
+"""The EDEM solver against closed forms and invariants."""
+import math
+
+import numpy as np
+import pytest
+
+from ti_sim.config import ConfigError, MaterialConfig, SolverConfig
+from ti_sim.world import World
+
+from .bodies import lattice, spheres
+
+UNBREAKABLE = dict(tensile_strain_limit=10.0, shear_strain_limit=10.0, bending_angle_limit=10.0,
+                   twist_angle_limit=10.0)
+FREE_SPACE = SolverConfig(gravity=(0.0, 0.0, 0.0), ground=False)
+
+
+def run(world, steps, dt=None):
+    dt = world.dt_max if dt is None else dt
+    for _ in range(steps):
+        world.substep(dt, world.time)
+        world.time += dt
+
+
+@pytest.mark.parametrize("restitution", [0.3, 0.6, 0.9])
+def test_two_sphere_collision_reproduces_restitution(arch, restitution):
+    radius = 0.05
+    body = spheres([[0.0, 0.0, 0.0], [0.2, 0.0, 0.0]], radius)
+    material = MaterialConfig(restitution=restitution, friction=0.0)
+    world = World(body, material, FREE_SPACE)
+    world.set_state(v=np.array([[1.0, 0, 0], [-1.0, 0, 0]], np.float32))
+    # resolve the contact with ~100 substeps: contact time is pi / omega_contact
+    dt = world.dt_limit / 60.0
+    run(world, int(0.2 / dt), dt)
+    v = world.state()["v"]
+    measured = (v[1, 0] - v[0, 0]) / 2.0
+    assert measured == pytest.approx(restitution, rel=0.02), \
+        f"restitution {measured:.4f} vs configured {restitution} (2% allowed)"
+
+
+def test_bar_axial_wave_speed(arch):
+    spacing, n = 0.05, 240
+    material = MaterialConfig(bond_damping_ratio=0.0, **UNBREAKABLE)
+    world = World(lattice((n, 1, 1), spacing), material, FREE_SPACE)
+    k = material.youngs_modulus * spacing ** 2 / spacing
+    m = material.density * spacing ** 3
+    speed_closed_form = spacing * math.sqrt(k / m)  # sqrt(k_eff L / (m / L))
+    x0 = 60 * spacing
+    x = world.state()["x"][:, 0]
+    width = 6 * spacing
+    # a right-going pulse: velocity v and strain -v/c in step, so it does not split
+    amplitude = 0.1  # m/s: displacements well above float32 resolution at x ~ 10 m
+    v = np.zeros((n, 3), np.float32)
+    v[:, 0] = amplitude * np.exp(-0.5 * ((x - x0) / width) ** 2)
+    strain = -v[:, 0] / speed_closed_form
+    displacement = np.cumsum(strain) * spacing
+    displacement -= displacement[-1]
+    pos = world.state()["x"]
+    pos[:, 0] += displacement
+    world.set_state(x=pos, v=v)
+
+    def pulse_centre():
+        vel = world.state()["v"][:, 0]
+        weight = vel ** 2
+        return float((x * weight).sum() / weight.sum())
+
+    travel_time = 100 * spacing / speed_closed_form
+    steps = int(travel_time / world.dt_max)
+    c0, t0 = pulse_centre(), world.time
+    run(world, steps)
+    measured = (pulse_centre() - c0) / (world.time - t0)
+    assert measured == pytest.approx(speed_closed_form, rel=0.05), \
+        f"wave speed {measured:.2f} m/s vs sqrt(k L / m') = {speed_closed_form:.2f} m/s (5% allowed)"
+
+
+def test_energy_drift_and_momentum_without_damping(arch):
+    spacing = 0.05
+    body = lattice((6, 5, 4), spacing)
+    material = MaterialConfig(bond_damping_ratio=0.0, **UNBREAKABLE)
+    world = World(body, material, FREE_SPACE)
+    x = world.state()["x"]
+    centre = x.mean(0)
+    rng = np.random.default_rng(1)
+    rel = x - centre
+    # smooth field (shear and spin) plus a drift; strains ~1e-4, well below any break
+    v = 0.01 * np.stack([rel[:, 1], -rel[:, 0] + rel[:, 2], 0.5 * rel[:, 1]], 1) / spacing
+    v += np.array([0.02, -0.01, 0.005])
+    w = rng.normal(0.0, 0.01, (len(x), 3))
+    world.set_state(v=v.astype(np.float32), w=w.astype(np.float32))
+    mass = material.density * spacing ** 3
+    inertia = 0.4 * mass * (np.cbrt(3.0 / (4.0 * np.pi)) * spacing) ** 2
+
+    def momenta():
+        s = world.state()
+        p = mass * s["v"].astype(np.float64).sum(0)
+        L = (mass * np.cross(s["x"].astype(np.float64), s["v"].astype(np.float64))).sum(0) \
+            + inertia * s["w"].astype(np.float64).sum(0)
+        return p, L
+
+    run(world, 1)
+    st = world.stats()
+    e0 = st.kinetic_energy + st.elastic_energy
+    p0, l0 = momenta()
+    worst = 0.0
+    for _ in range(20):
+        run(world, 500)
+        st = world.stats()
+        worst = max(worst, abs(st.kinetic_energy + st.elastic_energy - e0) / e0)
+    p1, l1 = momenta()
+    assert worst < 0.005, f"total energy drifted by {worst:.3%} over 10,000 substeps (0.5% allowed)"
+    assert np.allclose(p1, p0, rtol=1e-4, atol=1e-7 * mass), f"linear momentum {p0} -> {p1}"
+    assert np.allclose(l1, l0, rtol=1e-3, atol=1e-6 * mass), f"angular momentum {l0} -> {l1}"
+
+
+def test_free_sphere_keeps_spin_and_analytic_orientation(arch):
+    world = World(spheres([[0.0, 1.0, 0.0]], 0.1), MaterialConfig(), FREE_SPACE)
+    omega = np.array([0.3, 2.0, -1.1])
+    world.set_state(w=omega[None].astype(np.float32))
+    dt = 1e-3
+    run(world, 1500, dt)
+    s = world.state()
+    assert np.allclose(s["w"][0], omega, atol=1e-6), f"angular velocity changed: {s['w'][0]} vs {omega}"
+    angle = np.linalg.norm(omega) * world.time
+    axis = omega / np.linalg.norm(omega)
+    expected = np.concatenate([[math.cos(angle / 2)], math.sin(angle / 2) * axis])
+    q = s["q"][0] * np.sign(s["q"][0][0] * expected[0])
+    assert np.allclose(q, expected, atol=2e-4), f"orientation {q} vs analytic {expected}"
+
+
+def test_bar_pulled_apart_breaks_at_stretch_limit(arch):
+    spacing, n = 0.05, 12
+    limit = 2e-3
+    material = MaterialConfig(tensile_strain_limit=limit, shear_strain_limit=1.0, bending_angle_limit=1.0,
+                              twist_angle_limit=1.0, bond_damping_ratio=0.5)
+    kinematic = np.zeros(n, bool)
+    kinematic[[0, -1]] = True
+    world = World(lattice((n, 1, 1), spacing), material, FREE_SPACE, kinematic=kinematic)
+    speed = 0.002
+    v = np.zeros((n, 3), np.float32)
+    v[0, 0], v[-1, 0] = -speed, speed
+    world.set_state(v=v)
+    length = (n - 1) * spacing
+    while world.stats().bonds_intact == n - 1 and world.time < 1.0:
+        run(world, 20)
+    log = world.break_log()
+    assert len(log["time"]) >= 1 and log["mode"][0] == "tension", f"no tension break: {log['mode'][:3]}"
+    strain_at_break = 2 * speed * float(log["time"][0]) / length
+    assert strain_at_break == pytest.approx(limit, rel=0.02), \
+        f"first break at strain {strain_at_break:.5f}, limit {limit} (2% allowed)"
+
+
+@pytest.mark.parametrize("mode, axis", [("bending", 2), ("twist", 0)])
+def test_rotated_bond_breaks_in_its_mode(arch, mode, axis):
+    spacing = 0.05
+    limit = 0.02
+    material = MaterialConfig(tensile_strain_limit=1.0, shear_strain_limit=1.0,
+                              bending_angle_limit=limit, twist_angle_limit=1.5 * limit)
+    world = World(lattice((2, 1, 1), spacing), material, FREE_SPACE, kinematic=[True, True])
+    rate = 0.5
+    w = np.zeros((2, 3), np.float32)
+    w[0, axis], w[1, axis] = -rate, rate  # equal and opposite: a pure moment on the bond
+    world.set_state(w=w)
+    dt = 1e-4
+    while world.stats().bonds_intact == 1 and world.time < 1.0:
+        run(world, 5, dt)
+    log = world.break_log()
+    assert log["mode"] == [mode], f"expected one {mode} break, got {log['mode']}"
+    expected = limit if mode == "bending" else 1.5 * limit
+    angle_at_break = 2 * rate * float(log["time"][0])
+    assert angle_at_break == pytest.approx(expected, rel=0.02), \
+        f"{mode} break at {angle_at_break:.4f} rad, limit {expected} rad"
+
+
+def test_same_seed_runs_are_bit_identical(cpu):
+    from ti_sim.config import Projectile
+    results = []
+    for _ in range(2):
+        world = World(lattice((10, 8, 3), 0.05, origin=(0.0, 0.026, 0.0)), MaterialConfig(), SolverConfig())
+        world.throw(Projectile(position=(0.2, 0.2, -0.5), velocity=(0.0, 0.0, 12.0), radius=0.06))
+        for _ in range(6):
+            world.advance(1 / 60)
+        results.append(world.state())
+    assert results[0]["bond_state"].any(), "the throw should break bonds for this test to mean much"
+    for key in results[0]:
+        assert np.array_equal(results[0][key], results[1][key]), f"{key} differs between identical runs"
+
+
+def test_dt_above_stable_limit_is_refused(cpu):
+    body = lattice((3, 1, 1), 0.05)
+    with pytest.raises(ConfigError, match="above the stable limit"):
+        World(body, MaterialConfig(), SolverConfig(dt=1.0))
+
+
+def test_config_rejects_non_positive_parameters():
+    with pytest.raises(ConfigError, match="youngs_modulus"):
+        MaterialConfig(youngs_modulus=-1.0)
+    with pytest.raises(ConfigError, match="restitution"):
+        MaterialConfig(restitution=0.0)

@@ -1,0 +1,77 @@
+"""On-disk cache of named numpy arrays: results keyed by a SHA-256 of their inputs,
+stored as one .npz file each and written atomically so a crash never leaves a torn file."""
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+from typing import Callable
+
+import numpy as np
+
+
+def _feed(hasher, part) -> None:
+    # Every part is tagged with its type so that e.g. b"1" and 1 and "1" hash differently.
+    if isinstance(part, (bytes, bytearray, memoryview)):
+        data = bytes(part)
+        hasher.update(b"b%d:" % len(data))
+        hasher.update(data)
+    elif isinstance(part, np.ndarray):
+        array = np.ascontiguousarray(part)
+        header = f"a{array.dtype.str}{array.shape}:".encode()
+        hasher.update(header)
+        hasher.update(array.tobytes())
+    elif isinstance(part, str):
+        data = part.encode("utf-8")
+        hasher.update(b"s%d:" % len(data))
+        hasher.update(data)
+    elif isinstance(part, (bool, np.bool_)):
+        hasher.update(b"t1:" if part else b"t0:")
+    elif isinstance(part, (int, np.integer)):
+        hasher.update(b"i" + str(int(part)).encode() + b":")
+    elif isinstance(part, (float, np.floating)):
+        # repr of a Python float round-trips exactly, so it is a stable key.
+        hasher.update(b"f" + repr(float(part)).encode() + b":")
+    elif part is None:
+        hasher.update(b"n:")
+    elif isinstance(part, (tuple, list)):
+        hasher.update(b"(%d:" % len(part))
+        for item in part:
+            _feed(hasher, item)
+        hasher.update(b")")
+    else:
+        raise TypeError(f"cannot use a {type(part).__name__} as a cache key part")
+
+
+def cache_key(key_parts: tuple) -> str:
+    """Hex SHA-256 of the key parts (bytes, str, numbers, arrays, nested tuples)."""
+    hasher = hashlib.sha256()
+    _feed(hasher, tuple(key_parts))
+    return hasher.hexdigest()
+
+
+def cached(cache_dir: str | None, key_parts: tuple,
+           build: Callable[[], dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """Return the arrays stored under `key_parts` in `cache_dir`, building and saving them
+    first when absent. With cache_dir=None this is just build()."""
+    if cache_dir is None:
+        return build()
+    os.makedirs(cache_dir, exist_ok=True)
+    path = os.path.join(cache_dir, cache_key(key_parts) + ".npz")
+    if os.path.exists(path):
+        try:
+            with np.load(path, allow_pickle=False) as stored:
+                return {name: stored[name] for name in stored.files}
+        except (OSError, ValueError, EOFError):
+            pass  # unreadable file: rebuild and overwrite it
+    arrays = build()
+    fd, temp_path = tempfile.mkstemp(dir=cache_dir, suffix=".npz.tmp")
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            np.savez(handle, **arrays)
+        os.replace(temp_path, path)
+    except BaseException:
+        if os.path.exists(temp_path):
+            os.unlink(temp_path)
+        raise
+    return arrays
