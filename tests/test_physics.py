@@ -195,3 +195,32 @@ def test_config_rejects_non_positive_parameters():
         MaterialConfig(youngs_modulus=-1.0)
     with pytest.raises(ConfigError, match="restitution"):
         MaterialConfig(restitution=0.0)
+
+
+def test_cantilever_tip_deflection_matches_euler_bernoulli(cpu):
+    """Clamped irregular-packed beam under its own weight: deflection q x^2 (6L^2 - 4Lx + x^2)
+    / (24 E I) with the calibration k_n = E A / L, k_s = k_n, k_b = E J / 2L, k_t = E J / L."""
+    import trimesh
+    from ti_sim.packing import pack_mesh
+    length, height, spacing, clamp = 1.0, 0.1, 0.025, 0.1
+    beam = trimesh.creation.box(extents=(length + clamp, height, height))
+    beam.apply_translation(((length - clamp) / 2, 0.5, 0.0))
+    packing = pack_mesh(beam, spacing, seed=3, with_pieces=False)
+    clamped = packing.positions[:, 0] < 0.0
+    g = 1.0
+    material = MaterialConfig(bond_damping_ratio=0.0, **UNBREAKABLE)
+    omega_1 = 3.516 * math.sqrt(material.youngs_modulus * height ** 2 / 12 / material.density) / length ** 2
+    solver = SolverConfig(gravity=(0.0, -g, 0.0), ground=False, global_damping=2.0 * omega_1)
+    world = World(packing, material, solver, kinematic=clamped)
+    world.advance(0.6)  # ten time constants of the critically damped first mode
+    x = world.state()["x"]
+    tip = packing.positions[:, 0] > length - 1.5 * spacing
+    x_tip = float(packing.positions[tip, 0].mean())
+    measured = -float((x[tip, 1] - packing.positions[tip, 1]).mean())
+    q = material.density * g * height * height
+    inertia = height ** 4 / 12
+    expected = q * x_tip ** 2 * (6 * length ** 2 - 4 * length * x_tip + x_tip ** 2) / (24 * material.youngs_modulus * inertia)
+    tip_speed = float(np.abs(world.state()["v"][tip, 1]).max())
+    assert tip_speed / omega_1 < 0.01 * expected, f"beam not at rest: tip moves at {tip_speed:.2e} m/s"
+    assert measured == pytest.approx(expected, rel=0.10), \
+        f"tip deflection {measured * 1e3:.3f} mm vs Euler-Bernoulli {expected * 1e3:.3f} mm (10% allowed)"

@@ -64,7 +64,8 @@ class World:
                               f"{self.dt_limit:.3g} s of this material and packing; use at most "
                               f"{self.dt_limit:.3g} s or leave dt unset to sub-step automatically.")
         self.dt_max = solver.dt if solver.dt is not None else solver.dt_safety * self.dt_limit
-        self.cell_size = 2.0 * float(packing.radii.max())
+        self.max_radius = float(packing.radii.max())
+        self.cell_size = 2.0 * self.max_radius
         self._allocate(n, max(self.n_bonds, 1), solver)
         self._upload(packing, mass, inertia, kin, consts)
         self.min_radius = r_min
@@ -202,6 +203,7 @@ class World:
             self.bond_energy[b] = 0.0
         for p in self.proj_active:
             self.proj_active[p] = 0
+            self.proj_radius[p] = 0.0  # inactive balls are not drawn
             self.proj_kinetic[p] = 0.0
         for i in self.kinetic:
             self.kinetic[i] = 0.0
@@ -387,21 +389,21 @@ class World:
                     force -= self.bond_force[b]
                     torque += self.bond_torque_j[b]
             energy = 0.0
-            home = self.cell_of(xi)
-            for n in range(27):
-                cell = home + ti.Vector([n // 9 - 1, (n // 3) % 3 - 1, n % 3 - 1])
+            # only the cells that the sphere of possible partners (radius r_i + r_max) overlaps
+            reach = ri + self.max_radius
+            lo, hi = self.cell_of(xi - reach), self.cell_of(xi + reach)
+            for cx, cy, cz in ti.ndrange((lo[0], hi[0] + 1), (lo[1], hi[1] + 1), (lo[2], hi[2] + 1)):
+                cell = ti.Vector([cx, cy, cz])
                 h = self.bucket_of(cell)
                 for s in range(ti.min(self.cell_count[h], self.cell_capacity)):
                     j = self.cell_items[h, s]
-                    if j == i:
-                        continue
                     xj = self.position(j)
-                    if (self.cell_of(xj) != cell).any():  # another cell hashed to this bucket
-                        continue
                     delta = xj - xi
                     dist = delta.norm()
                     overlap = ri + self.radius[j] - dist
-                    if overlap > 0.0 and dist > 1e-9 and not self.bonded_intact(i, j):
+                    # the cell test skips elements of another cell hashed to this bucket
+                    if overlap > 0.0 and j != i and dist > 1e-9 and (self.cell_of(xj) == cell).all() \
+                            and not self.bonded_intact(i, j):
                         normal = delta / dist
                         k_cn = contact_stiffness(self.youngs_modulus[None], effective_radius(ri, self.radius[j]))
                         eta = damping_coefficient(k_cn, 1.0 / self.mass[i], 1.0 / self.mass[j], self.contact_zeta[None])

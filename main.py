@@ -1,0 +1,249 @@
+"""Command line of the destruction simulator: run (window), render (video), scenes, bench.
+
+This is the only module that calls ti.init. Bad input ends with one sentence on stderr and
+exit code 2, before any heavy work starts.
+"""
+import argparse
+import dataclasses
+import json
+import os
+import sys
+import time
+
+from scenes import DEFAULT_SCENE, SCENES, get_scene
+from ti_render.output import FrameWriter, OutputError, check_writable
+from ti_sim.config import ConfigError
+
+ARCHS = ("cpu", "vulkan", "cuda", "gpu")
+MAX_RES = 7680
+
+
+class UsageError(Exception):
+    """Bad command-line input; the message is one sentence."""
+
+
+def fail(message: str) -> None:
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(2)
+
+
+def note(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
+
+
+class Parser(argparse.ArgumentParser):
+    def error(self, message):
+        fail(message[:1].upper() + message[1:].rstrip(".") + f" (see `python main.py {self.prog.split()[-1]} --help`).")
+
+
+def parse_res(text: str):
+    try:
+        w, h = (int(part) for part in text.lower().split("x"))
+    except ValueError:
+        raise UsageError(f"--res {text!r} is not WIDTHxHEIGHT; use e.g. 640x360.") from None
+    if not (16 <= w <= MAX_RES and 16 <= h <= MAX_RES):
+        raise UsageError(f"--res {text!r} is out of range; width and height must be between 16 and {MAX_RES}.")
+    return w, h
+
+
+def positive_int(name):
+    def parse(text):
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a positive integer, got {text!r}") from None
+        if value <= 0:
+            raise argparse.ArgumentTypeError(f"{name} must be a positive integer, got {text!r}")
+        return value
+    return parse
+
+
+def non_negative_int(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--seed must be a non-negative integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"--seed must be a non-negative integer, got {text!r}")
+    return value
+
+
+def init_taichi(arch: str, seed: int = 0) -> str:
+    """ti.init on the requested backend; `gpu` takes CUDA, then Vulkan, then says it uses the CPU."""
+    import taichi as ti
+    options = dict(random_seed=seed, log_level=ti.ERROR, offline_cache=True)
+    candidates = {"cpu": ["cpu"], "vulkan": ["vulkan"], "cuda": ["cuda"], "gpu": ["cuda", "vulkan"]}[arch]
+    for name in candidates:
+        if name == "cpu":
+            ti.init(arch=ti.cpu, **options)
+            return "cpu"
+        try:
+            ti.init(arch=getattr(ti, name), enable_fallback=False, **options)
+            return name
+        except Exception:  # taichi raises RuntimeError or its own types when a backend is absent
+            continue
+    if arch == "gpu":
+        note("no GPU backend (CUDA or Vulkan) is available here: running on the CPU.")
+        ti.init(arch=ti.cpu, **options)
+        return "cpu"
+    raise UsageError(f"the {arch} backend is not available on this machine; use --arch cpu, "
+                     "or --arch gpu to take the best backend present.")
+
+
+def scene_config(shot) -> dict:
+    """The run's resolved configuration, as --stats records it."""
+    s, w = shot.scene, shot.world
+    return {"scene": s.name, "spacing": s.spacing, "material": dataclasses.asdict(s.material),
+            "solver": dataclasses.asdict(s.solver),
+            "projectiles": [dataclasses.asdict(p) for p in s.projectiles],
+            "elements": w.n_elements, "bonds": w.n_bonds, "dt": shot.world.substeps_for(1.0 / shot.fps)[1],
+            "dt_stable_limit": w.dt_limit, "total_mass": w.total_mass,
+            "render_triangles": shot.fragments.n_triangles}
+
+
+# ---------------------------------------------------------------------------- commands
+def cmd_scenes(args):
+    width = max(len(name) for name in SCENES)
+    for i, (name, scene) in enumerate(SCENES.items(), 1):
+        default = " (default)" if name == DEFAULT_SCENE else ""
+        print(f"{i}  {name:<{width}}  {scene.summary}{default}")
+    return 0
+
+
+def render_video(scene, res, frames, fps, out, stats_path, seed, arch):
+    from tqdm import tqdm
+    from ti_render.shot import Shot
+    started = time.perf_counter()
+    shot = Shot(scene, res=res, seed=seed, fps=fps)
+    writer = FrameWriter(out, fps)
+    records = []
+    try:
+        for _ in tqdm(range(frames), desc=f"{scene.name} -> {out}", unit="frame", file=sys.stderr):
+            shot.frame()
+            writer.append(shot.raster.to_numpy_rgb8())
+            records.append(shot.record())
+    finally:
+        writer.close()
+    if stats_path:
+        doc = {"scene": scene.name, "arch": arch, "seed": seed, "res": list(res), "fps": fps,
+               "wall_seconds": round(time.perf_counter() - started, 3),
+               "config": scene_config(shot), "frames": records}
+        with open(stats_path, "w") as f:
+            json.dump(doc, f, indent=1)
+    last = records[-1]
+    note(f"wrote {out}: {frames} frames, t = {last['t']:.2f} s, bonds broken "
+         f"{sum(last['bonds_broken'].values())} of {shot.world.n_bonds}")
+    return 0
+
+
+def check_stats_path(path):
+    if path is None:
+        return
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder) or not os.access(folder, os.W_OK):
+        raise UsageError(f"--stats {path!r}: the folder {folder!r} does not exist or is not writable.")
+
+
+def cmd_render(args):
+    scene = scene_named(args.scene)
+    res = parse_res(args.res)
+    check_writable(args.out)
+    check_stats_path(args.stats)
+    arch = init_taichi(args.arch, args.seed)
+    return render_video(scene, res, args.frames, args.fps, args.out, args.stats, args.seed, arch)
+
+
+def scene_named(name):
+    try:
+        return get_scene(name)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+
+
+def display_problem():
+    """Why a window cannot open here, or None."""
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        return "no display is available (DISPLAY is not set)"
+    return None
+
+
+def cmd_run(args):
+    scene = scene_named(args.scene)
+    res = parse_res(args.res)
+    if args.screenshot:
+        check_writable(args.screenshot)
+    problem = None if args.headless else display_problem()
+    arch = init_taichi(args.arch, args.seed)
+    if problem is None:
+        from ti_render.window import WindowApp
+        try:
+            app = WindowApp(scene, res=res, seed=args.seed, headless=args.headless)
+        except RuntimeError as err:  # GGUI raises RuntimeError when Vulkan cannot present
+            problem = f"the window could not open ({str(err).splitlines()[0][:120]})"
+        else:
+            app.loop(max_frames=args.frames, screenshot=args.screenshot)
+            return 0
+    out = os.path.join("out", f"{scene.name}.mp4")
+    note(f"{problem}: rendering {scene.name!r} to {out} instead.")
+    check_writable(out)
+    return render_video(scene, res, args.frames or 150, 30, out, None, args.seed, arch)
+
+
+def cmd_bench(args):
+    from bench import run_suite
+    return run_suite(args.suite, args)
+
+
+def build_parser():
+    parser = Parser(prog="main.py", description="Controllable multi-scale destruction in Taichi.")
+    sub = parser.add_subparsers(dest="command", parser_class=Parser)
+
+    def common(p):
+        p.add_argument("--scene", default=DEFAULT_SCENE, help=f"scene name ({', '.join(SCENES)})")
+        p.add_argument("--arch", default="cpu", choices=ARCHS, help="Taichi backend (default cpu)")
+        p.add_argument("--res", default="640x360", help="image size WIDTHxHEIGHT")
+        p.add_argument("--seed", default=0, type=non_negative_int, help="packing and jitter seed")
+
+    run = sub.add_parser("run", help="interactive window")
+    common(run)
+    run.add_argument("--frames", type=positive_int("--frames"), default=None,
+                     help="quit after this many frames (default: run until closed)")
+    run.add_argument("--screenshot", default=None, help="save the last frame to this PNG on exit")
+    run.add_argument("--headless", action="store_true", help="GGUI without showing a window")
+
+    render = sub.add_parser("render", help="offscreen video: .mp4, .gif or a folder of PNGs")
+    common(render)
+    render.add_argument("--frames", type=positive_int("--frames"), required=True)
+    render.add_argument("--fps", type=positive_int("--fps"), default=30)
+    render.add_argument("--out", required=True, help="output .mp4, .gif, or folder for PNG frames")
+    render.add_argument("--stats", default=None, help="write per-frame figures as JSON here")
+
+    sub.add_parser("scenes", help="list the scenes")
+
+    bench = sub.add_parser("bench", help="benchmarks (results in bench/results/)")
+    bench.add_argument("suite", choices=("sim",), help="which benchmark")
+    bench.add_argument("--arch", default="cpu", choices=ARCHS)
+    bench.add_argument("--sizes", default="1000,4000,16000,64000", help="element counts")
+    bench.add_argument("--repeats", type=positive_int("--repeats"), default=5)
+    return parser
+
+
+COMMANDS = {"run": cmd_run, "render": cmd_render, "scenes": cmd_scenes, "bench": cmd_bench}
+
+
+def main(argv=None):
+    argv = sys.argv[1:] if argv is None else argv
+    if not argv or argv[0].startswith("-") and argv[0] not in ("-h", "--help"):
+        argv = ["run", *argv]
+    args = build_parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except (UsageError, ConfigError, OutputError) as err:
+        fail(str(err))
+    except KeyboardInterrupt:
+        note("interrupted.")
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,29 @@
+"""`wall`: a brick-red wall anchored at its base, smashed by a steel ball (the default)."""
+import trimesh
+
+from scenes.base import Scene
+from ti_sim.config import MaterialConfig, Projectile
+
+WIDTH, HEIGHT, THICKNESS = 4.0, 2.5, 0.3
+
+
+def wall_mesh():
+    box = trimesh.creation.box(extents=(WIDTH, HEIGHT, THICKNESS))
+    box.apply_translation((0.0, HEIGHT / 2, 0.0))
+    return box
+
+
+SCENE = Scene(
+    name="wall",
+    summary="a 4 x 2.5 m wall of ~3,000 bonded elements anchored at its base, hit by a steel ball",
+    mesh=wall_mesh,
+    spacing=0.1,
+    material=MaterialConfig(density=2000.0, youngs_modulus=5.0e7, tensile_strain_limit=1.5e-3,
+                            shear_strain_limit=3.0e-3, bending_angle_limit=0.02,
+                            twist_angle_limit=0.03, restitution=0.3, friction=0.6),
+    projectiles=(Projectile(position=(0.3, 1.1, -3.0), velocity=(0.0, 0.5, 14.0), radius=0.22,
+                            time=0.05),),
+    anchor_below=0.1,
+    camera_eye=(4.5, 2.4, -6.5),
+    camera_target=(0.0, 1.1, 0.0),
+)

@@ -1,0 +1,100 @@
+"""Voronoi pieces bound to their elements: per-frame vertex positions and crack visibility.
+
+Each piece vertex follows its element's pose; where cells meet, a vertex is averaged with
+the poses of the neighbouring elements whose bond still holds (the seed's per-vertex
+broken-spring lookup), so the intact object shows no seams and cracks open only at broken
+bonds. Interior (crack) faces are drawn only once their bond has broken.
+"""
+import numpy as np
+import taichi as ti
+
+from ti_sim.rigid import quat_rotate
+
+HIDDEN, SURFACE, CRACK = 0, 1, 2  # triangle materials, as the rasterizer reads them
+ALWAYS_CRACK = -2
+"""Bond id of an interior face whose cells are not bonded (a sliver below the area cut)."""
+
+
+def pair_bond_lookup(bonds: np.ndarray, n_elements: int):
+    """Vectorised (i, j) -> bond id (or -1) for the bond list sorted by (i, j), i < j."""
+    keys = bonds[:, 0].astype(np.int64) * n_elements + bonds[:, 1]
+
+    def lookup(a, b):
+        a, b = np.asarray(a, np.int64), np.asarray(b, np.int64)
+        lo, hi = np.minimum(a, b), np.maximum(a, b)
+        query = lo * n_elements + hi
+        if len(keys) == 0:
+            return np.full(query.shape, -1, np.int32)
+        where = np.clip(np.searchsorted(keys, query), 0, len(keys) - 1)
+        found = (a >= 0) & (b >= 0) & (keys[where] == query)
+        return np.where(found, where, -1).astype(np.int32)
+    return lookup
+
+
+@ti.data_oriented
+class FragmentMesh:
+    """Render geometry of one World's object: rest vertices, bindings and triangles."""
+
+    def __init__(self, packing, world):
+        if packing.piece_vertices is None:
+            raise ValueError("the packing was built without render pieces")
+        self.world = world
+        verts = packing.piece_vertices.astype(np.float32)
+        owner = packing.piece_vertex_element.astype(np.int32)
+        tris = packing.piece_triangles.astype(np.int32)
+        neighbor = packing.piece_triangle_neighbor.astype(np.int32)
+        weld = packing.weld_elements.astype(np.int32)
+        lookup = pair_bond_lookup(packing.bonds, packing.n_elements)
+        weld_bond = lookup(np.repeat(owner[:, None], weld.shape[1], 1), weld)
+        tri_owner = owner[tris[:, 0]]
+        tri_bond = np.where(neighbor < 0, -1, lookup(tri_owner, neighbor))
+        tri_bond = np.where((neighbor >= 0) & (tri_bond < 0), ALWAYS_CRACK, tri_bond).astype(np.int32)
+
+        self.n_vertices, self.n_triangles = len(verts), len(tris)
+        self.rest_vertex = ti.Vector.field(3, ti.f32, self.n_vertices)
+        self.vertex_element = ti.field(ti.i32, self.n_vertices)
+        self.weld_element = ti.Vector.field(weld.shape[1], ti.i32, self.n_vertices)
+        self.weld_bond = ti.Vector.field(weld.shape[1], ti.i32, self.n_vertices)
+        self.vertices = ti.Vector.field(3, ti.f32, self.n_vertices)
+        self.triangles = ti.Vector.field(3, ti.i32, self.n_triangles)
+        self.triangle_bond = ti.field(ti.i32, self.n_triangles)
+        self.triangle_material = ti.field(ti.i32, self.n_triangles)
+        self.rest_vertex.from_numpy(verts)
+        self.vertex_element.from_numpy(owner)
+        self.weld_element.from_numpy(weld)
+        self.weld_bond.from_numpy(weld_bond)
+        self.triangles.from_numpy(tris)
+        self.triangle_bond.from_numpy(tri_bond)
+        self.welds = weld.shape[1]
+        self.update()
+
+    @ti.func
+    def pose_of(self, e, p):
+        """Where the rest point p is carried by element e's current pose."""
+        w = self.world
+        return w.position(e) + quat_rotate(w.q[e], p - w.rest_position[e])
+
+    @ti.kernel
+    def update(self):
+        """Vertex positions and triangle materials for the current world state."""
+        for v in self.vertices:
+            p = self.rest_vertex[v]
+            total = self.pose_of(self.vertex_element[v], p)
+            count = 1.0
+            for k in ti.static(range(self.welds)):
+                other, bond = self.weld_element[v][k], self.weld_bond[v][k]
+                if other >= 0 and bond >= 0:
+                    if self.world.bond_state[bond] == 0:
+                        total += self.pose_of(other, p)
+                        count += 1.0
+            self.vertices[v] = total / count
+        for t in self.triangles:
+            bond = self.triangle_bond[t]
+            material = SURFACE
+            if bond == ALWAYS_CRACK:
+                material = CRACK
+            elif bond >= 0:
+                material = HIDDEN
+                if self.world.bond_state[bond] != 0:
+                    material = CRACK
+            self.triangle_material[t] = material

@@ -1,0 +1,671 @@
+"""Software triangle rasterizer with a visibility buffer, analytic spheres,
+a ground plane and PCF-filtered directional shadows, written in Taichi so the
+same kernels run on ti.cpu and ti.vulkan (int32 atomics, float32 only)."""
+
+import math
+
+import numpy as np
+import taichi as ti
+
+# Work is split into (triangle, screen tile) items and each item into one
+# thread per tile row, so a triangle's cost is spread over threads however
+# large it is on screen. The row's pixels are an unrolled static loop: runtime
+# pixel loops inside a thread stopped after a few iterations on Vulkan/lavapipe.
+TILE = 8
+# Tile origins are packed as x + y * ORIGIN_STRIDE into one int32.
+ORIGIN_STRIDE = 65536
+
+INF_DEPTH = 1e30
+# Positive IEEE floats order like their bit patterns read as int32, so the
+# depth test can be an integer atomic_min (no float atomics needed).
+INF_DEPTH_BITS = int(np.array([INF_DEPTH], dtype=np.float32).view(np.int32)[0])
+
+DEPTH_MATCH_ULPS = 16
+
+MODE_SHADOW = 0  # orthographic light-space depth into the shadow map
+MODE_DEPTH = 1   # camera depth via atomic_min
+MODE_ID = 2      # triangle id where depth equals the stored minimum
+
+KIND_SKY, KIND_TRIANGLE, KIND_SPHERE, KIND_GROUND = 0, 1, 2, 3
+
+# Light-space depth offset (in multiples of the shadow bound radius) so that
+# geometry slightly outside the bound still gets a positive depth.
+SHADOW_DEPTH_MARGIN = 4.0
+# Receiver offsets against shadow acne, in shadow texels. The PCF taps reach
+# about (softness + 1) texels sideways; on a surface tilted by theta from the
+# light its depth changes by tan(theta) per texel, so the receiver is lifted
+# along its normal by that reach times sin(theta) (which keeps it above its own
+# plane at every tap) plus a constant.
+SHADOW_NORMAL_OFFSET = 0.75
+SHADOW_SLOPE_REACH = 1.5
+SHADOW_DEPTH_BIAS = 0.5
+
+HAZE_DENSITY = 0.003  # per metre; fades distant surfaces towards the horizon
+GROUND_FADE_START = 25.0
+GROUND_FADE_END = 120.0
+
+SKY_ZENITH = (0.30, 0.48, 0.78)   # linear RGB
+SKY_HORIZON = (0.70, 0.78, 0.88)
+AMBIENT_SKY = (0.60, 0.70, 0.85)  # hemispherical ambient, upper half
+AMBIENT_GROUND = (0.35, 0.32, 0.28)  # bounce light from below
+
+
+def _srgb_to_linear(c):
+    c = np.clip(np.asarray(c, dtype=np.float64), 0.0, 1.0)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4).astype(np.float32)
+
+
+def _unit(v):
+    v = np.asarray(v, dtype=np.float64)
+    n = np.linalg.norm(v)
+    if n < 1e-12:
+        raise ValueError("direction must be non-zero")
+    return v / n
+
+
+@ti.func
+def _edge(ax, ay, bx, by, px, py):
+    """Edge function of a->b at p, evaluated from a canonical endpoint order.
+
+    The two triangles sharing an edge see it with opposite direction; ordering
+    the endpoints first makes their values exact negatives of each other, so
+    a pixel on the shared edge is never claimed by both or by neither.
+    """
+    swap = (ax > bx) | ((ax == bx) & (ay > by))
+    lx = ti.select(swap, bx, ax)
+    ly = ti.select(swap, by, ay)
+    hx = ti.select(swap, ax, bx)
+    hy = ti.select(swap, ay, by)
+    e = (hx - lx) * (py - ly) - (hy - ly) * (px - lx)
+    return ti.select(swap, -e, e)
+
+
+@ti.func
+def _is_top_left(ax, ay, bx, by):
+    """Top-left fill rule for a counter-clockwise triangle in y-up pixels.
+
+    Interior lies left of a->b: a downward edge is a left edge, a leftward
+    horizontal edge is a top edge. Exactly one direction of any edge passes.
+    """
+    dx = bx - ax
+    dy = by - ay
+    return (dy < 0.0) | ((dy == 0.0) & (dx < 0.0))
+
+
+@ti.func
+def _covers(e, top_left):
+    return (e > 0.0) | ((e == 0.0) & top_left)
+
+
+@ti.func
+def _linear_to_srgb(c):
+    out = ti.Vector([0.0, 0.0, 0.0])
+    for k in ti.static(range(3)):
+        x = ti.min(ti.max(c[k], 0.0), 1.0)
+        out[k] = ti.select(x <= 0.0031308, 12.92 * x, 1.055 * ti.pow(x, 1.0 / 2.4) - 0.055)
+    return out
+
+
+@ti.data_oriented
+class Rasterizer:
+    """Renders triangles (visibility buffer), spheres, ground and sky.
+
+    Output: `image` (W,H) gamma-encoded RGB in [0,1], index [x, y] with y = 0
+    at the bottom (GGUI layout); `depth` (W,H) linear view depth in metres,
+    INF_DEPTH for sky. `visibility` holds the triangle id per internal sample
+    (-1 where no triangle is nearest).
+    """
+
+    def __init__(self, res=(640, 360), max_vertices=65536, max_triangles=131072,
+                 max_spheres=16, shadow_res=1024, ssaa=1):
+        if ssaa not in (1, 2):
+            raise ValueError("ssaa must be 1 or 2")
+        self.res = (int(res[0]), int(res[1]))
+        self.ssaa = int(ssaa)
+        self.internal_res = (self.res[0] * self.ssaa, self.res[1] * self.ssaa)
+        if max(self.internal_res) >= ORIGIN_STRIDE:
+            raise ValueError("resolution too large for packed tile origins")
+        self.max_vertices = int(max_vertices)
+        self.max_triangles = int(max_triangles)
+        self.max_spheres = int(max_spheres)
+        self.shadow_res = int(shadow_res)
+
+        iw, ih = self.internal_res
+        w, h = self.res
+        self.image = ti.Vector.field(3, ti.f32, shape=(w, h))
+        self.depth = ti.field(ti.f32, shape=(w, h))
+        self.visibility = ti.field(ti.i32, shape=(iw, ih))
+        self._depth_bits = ti.field(ti.i32, shape=(iw, ih))
+        self._radiance = ti.Vector.field(3, ti.f32, shape=(iw, ih))
+        self._sample_depth = ti.field(ti.f32, shape=(iw, ih))
+        self._shadow_bits = ti.field(ti.i32, shape=(self.shadow_res, self.shadow_res))
+
+        # The largest triangle needs this many items; the queue must hold at
+        # least that so every binning round makes progress.
+        tiles_main = (-(-iw // TILE)) * (-(-ih // TILE))
+        tiles_shadow = (-(-self.shadow_res // TILE)) ** 2
+        self.queue_capacity = max(4 * self.max_triangles, 2 * max(tiles_main, tiles_shadow))
+        self._item_triangle = ti.field(ti.i32, shape=self.queue_capacity)
+        self._item_origin = ti.field(ti.i32, shape=self.queue_capacity)
+        self._n_reserved = ti.field(ti.i32, shape=())
+        self._n_written = ti.field(ti.i32, shape=())
+        self._n_deferred = ti.field(ti.i32, shape=())
+        self._n_drawn = ti.field(ti.i32, shape=())
+        # Per-triangle setup computed while binning, read by every pixel thread.
+        self._tri_poly = ti.Vector.field(3, ti.f32, shape=(self.max_triangles, 6))
+        self._tri_mask = ti.field(ti.i32, shape=self.max_triangles)
+        self._tri_bbox = ti.Vector.field(4, ti.i32, shape=self.max_triangles)
+        self._deferred_in = ti.field(ti.i32, shape=self.max_triangles)
+        self._deferred_out = ti.field(ti.i32, shape=self.max_triangles)
+
+        vec3 = lambda: ti.Vector.field(3, ti.f32, shape=())  # noqa: E731
+        self._cam_eye, self._cam_forward, self._cam_right, self._cam_up = vec3(), vec3(), vec3(), vec3()
+        self._cam_tan = ti.Vector.field(2, ti.f32, shape=())
+        self._cam_near = ti.field(ti.f32, shape=())
+
+        self._light_dir = vec3()  # unit vector from the scene towards the light
+        self._light_intensity = ti.field(ti.f32, shape=())
+        self._ambient = ti.field(ti.f32, shape=())
+        self._shadow_center = vec3()
+        self._shadow_radius = ti.field(ti.f32, shape=())
+        self._shadow_right, self._shadow_up, self._shadow_forward = vec3(), vec3(), vec3()
+        self._shadow_softness = ti.field(ti.f32, shape=())
+
+        self._color_surface, self._color_crack, self._color_sphere = vec3(), vec3(), vec3()
+        self._color_ground_a, self._color_ground_b = vec3(), vec3()
+
+        self.set_material_colors()
+        self._light_direction = _unit((0.45, 0.85, 0.3))
+        self._shadow_bound = (np.zeros(3), 10.0)
+        self.set_light((0.45, 0.85, 0.3), 1.8, 0.55)
+        self.set_shadow_bounds((0.0, 0.0, 0.0), 10.0)
+        self.set_shadow_softness(1.5)
+
+    # ------------------------------------------------------------------ settings
+    def set_material_colors(self, surface=(0.78, 0.76, 0.72), crack=(0.86, 0.52, 0.30),
+                            sphere=(0.75, 0.12, 0.10), ground_a=(0.62, 0.63, 0.64),
+                            ground_b=(0.52, 0.53, 0.55)):
+        """Colours in display (sRGB) space; stored linear for lighting."""
+        self._color_surface[None] = _srgb_to_linear(surface)
+        self._color_crack[None] = _srgb_to_linear(crack)
+        self._color_sphere[None] = _srgb_to_linear(sphere)
+        self._color_ground_a[None] = _srgb_to_linear(ground_a)
+        self._color_ground_b[None] = _srgb_to_linear(ground_b)
+
+    def set_light(self, direction, intensity=1.8, ambient=0.55):
+        """`direction` points from the scene towards the light (the sun)."""
+        self._light_direction = _unit(direction)
+        self._light_dir[None] = self._light_direction.astype(np.float32)
+        self._light_intensity[None] = float(intensity)
+        self._ambient[None] = float(ambient)
+        self._update_shadow_frame()
+
+    def set_shadow_bounds(self, center, radius):
+        """Sphere that the shadow map must cover; tighter = sharper texels."""
+        self._shadow_bound = (np.asarray(center, dtype=np.float64), float(radius))
+        self._update_shadow_frame()
+
+    def set_shadow_softness(self, texels):
+        """Spacing of the 3x3 PCF taps in shadow texels (penumbra width)."""
+        self._shadow_softness[None] = float(texels)
+
+    def _update_shadow_frame(self):
+        center, radius = self._shadow_bound
+        forward = -self._light_direction
+        helper = np.array([0.0, 1.0, 0.0]) if abs(forward[1]) < 0.9 else np.array([1.0, 0.0, 0.0])
+        right = _unit(np.cross(forward, helper))
+        up = np.cross(right, forward)
+        self._shadow_center[None] = center.astype(np.float32)
+        self._shadow_radius[None] = radius
+        self._shadow_forward[None] = forward.astype(np.float32)
+        self._shadow_right[None] = right.astype(np.float32)
+        self._shadow_up[None] = up.astype(np.float32)
+
+    def triangles_drawn(self):
+        """Triangles that survived culling/clipping and were rasterized last frame."""
+        return int(self._n_drawn[None])
+
+    # --------------------------------------------------------------- projection
+    @ti.func
+    def _to_view(self, p):
+        d = p - self._cam_eye[None]
+        return ti.Vector([d.dot(self._cam_right[None]), d.dot(self._cam_up[None]),
+                          d.dot(self._cam_forward[None])])
+
+    @ti.func
+    def _view_to_screen(self, q):
+        # Third component is 1/z: it interpolates linearly in screen space.
+        inv_z = 1.0 / q.z
+        tan = self._cam_tan[None]
+        sx = (0.5 + 0.5 * q.x * inv_z / tan[0]) * self.internal_res[0]
+        sy = (0.5 + 0.5 * q.y * inv_z / tan[1]) * self.internal_res[1]
+        return ti.Vector([sx, sy, inv_z])
+
+    @ti.func
+    def _light_space(self, p):
+        d = p - self._shadow_center[None]
+        r = self._shadow_radius[None]
+        sx = (0.5 + 0.5 * d.dot(self._shadow_right[None]) / r) * self.shadow_res
+        sy = (0.5 + 0.5 * d.dot(self._shadow_up[None]) / r) * self.shadow_res
+        depth = d.dot(self._shadow_forward[None]) + SHADOW_DEPTH_MARGIN * r
+        return ti.Vector([sx, sy, ti.max(depth, 0.0)])
+
+    @ti.func
+    def _clip_near(self, inside, outside):
+        near = self._cam_near[None]
+        s = (near - inside.z) / (outside.z - inside.z)
+        q = inside + s * (outside - inside)
+        q.z = near
+        return q
+
+    @ti.func
+    def _setup(self, vertices, triangles, t, mode: ti.template()):
+        """Project triangle t; returns (mask, poly, bbox).
+
+        poly rows 0-2 and 3-5 are up to two screen triangles (x, y, w) -- near
+        clipping can turn one triangle into a quad; mask bit s says whether
+        sub-triangle s is drawn; bbox is the clamped pixel range (x0,y0,x1,y1).
+        """
+        tri = triangles[t]
+        p0 = vertices[tri[0]]
+        p1 = vertices[tri[1]]
+        p2 = vertices[tri[2]]
+        poly = ti.Matrix.zero(ti.f32, 6, 3)
+        n_sub = 0
+        if ti.static(mode == MODE_SHADOW):
+            s0, s1, s2 = self._light_space(p0), self._light_space(p1), self._light_space(p2)
+            for k in ti.static(range(3)):
+                poly[0, k], poly[1, k], poly[2, k] = s0[k], s1[k], s2[k]
+            n_sub = 1
+        else:
+            qs = [self._to_view(p0), self._to_view(p1), self._to_view(p2)]
+            near = self._cam_near[None]
+            ins = [qs[0].z >= near, qs[1].z >= near, qs[2].z >= near]
+            n_in = ti.cast(ins[0], ti.i32) + ti.cast(ins[1], ti.i32) + ti.cast(ins[2], ti.i32)
+            if n_in == 3:
+                s0, s1, s2 = self._view_to_screen(qs[0]), self._view_to_screen(qs[1]), \
+                    self._view_to_screen(qs[2])
+                for k in ti.static(range(3)):
+                    poly[0, k], poly[1, k], poly[2, k] = s0[k], s1[k], s2[k]
+                n_sub = 1
+            elif n_in > 0:
+                # Rotate so the clipped pattern starts at vertex a; keeps winding.
+                for r in ti.static(range(3)):
+                    a, b, c = qs[r], qs[(r + 1) % 3], qs[(r + 2) % 3]
+                    ia, ib, ic = ins[r], ins[(r + 1) % 3], ins[(r + 2) % 3]
+                    if n_in == 1 and ia:
+                        sa = self._view_to_screen(a)
+                        sab = self._view_to_screen(self._clip_near(a, b))
+                        sac = self._view_to_screen(self._clip_near(a, c))
+                        for k in ti.static(range(3)):
+                            poly[0, k], poly[1, k], poly[2, k] = sa[k], sab[k], sac[k]
+                        n_sub = 1
+                    if n_in == 2 and ia and ib and not ic:
+                        sa = self._view_to_screen(a)
+                        sb = self._view_to_screen(b)
+                        sbc = self._view_to_screen(self._clip_near(b, c))
+                        sac = self._view_to_screen(self._clip_near(a, c))
+                        for k in ti.static(range(3)):
+                            poly[0, k], poly[1, k], poly[2, k] = sa[k], sb[k], sbc[k]
+                            poly[3, k], poly[4, k], poly[5, k] = sa[k], sbc[k], sac[k]
+                        n_sub = 2
+
+        dim_x = ti.static(self.shadow_res if mode == MODE_SHADOW else self.internal_res[0])
+        dim_y = ti.static(self.shadow_res if mode == MODE_SHADOW else self.internal_res[1])
+        mask = 0
+        lo_x, lo_y, hi_x, hi_y = 1e30, 1e30, -1e30, -1e30
+        for s in ti.static(range(2)):
+            if s < n_sub:
+                r0, r1, r2 = 3 * s, 3 * s + 1, 3 * s + 2
+                area = (poly[r1, 0] - poly[r0, 0]) * (poly[r2, 1] - poly[r0, 1]) - \
+                       (poly[r1, 1] - poly[r0, 1]) * (poly[r2, 0] - poly[r0, 0])
+                if ti.static(mode == MODE_SHADOW):
+                    # Shadows come from both sides; make the winding CCW instead of culling.
+                    if area < 0.0:
+                        for k in ti.static(range(3)):
+                            held = poly[r1, k]
+                            poly[r1, k] = poly[r2, k]
+                            poly[r2, k] = held
+                        area = -area
+                if area > 0.0:  # back faces (clockwise on screen) are culled here
+                    mask |= 1 << s
+                    for r in ti.static(range(3)):
+                        lo_x = ti.min(lo_x, poly[r0 + r, 0])
+                        hi_x = ti.max(hi_x, poly[r0 + r, 0])
+                        lo_y = ti.min(lo_y, poly[r0 + r, 1])
+                        hi_y = ti.max(hi_y, poly[r0 + r, 1])
+        # Pixel i is a candidate when its centre i + 0.5 lies inside the bound;
+        # clamp in float first so huge near-plane coordinates cannot overflow int32.
+        x0 = ti.cast(ti.ceil(ti.min(ti.max(lo_x - 0.5, -1.0), dim_x + 1.0)), ti.i32)
+        y0 = ti.cast(ti.ceil(ti.min(ti.max(lo_y - 0.5, -1.0), dim_y + 1.0)), ti.i32)
+        x1 = ti.cast(ti.floor(ti.min(ti.max(hi_x - 0.5, -1.0), dim_x + 1.0)), ti.i32)
+        y1 = ti.cast(ti.floor(ti.min(ti.max(hi_y - 0.5, -1.0), dim_y + 1.0)), ti.i32)
+        bbox = ti.Vector([ti.max(x0, 0), ti.max(y0, 0), ti.min(x1, dim_x - 1), ti.min(y1, dim_y - 1)])
+        return mask, poly, bbox
+
+    # ------------------------------------------------------------------ kernels
+    @ti.kernel
+    def _begin_frame(self, eye: ti.math.vec3, forward: ti.math.vec3, right: ti.math.vec3,
+                     up: ti.math.vec3, tan_x: ti.f32, tan_y: ti.f32, near: ti.f32):
+        self._cam_eye[None] = eye
+        self._cam_forward[None] = forward
+        self._cam_right[None] = right
+        self._cam_up[None] = up
+        self._cam_tan[None] = ti.Vector([tan_x, tan_y])
+        self._cam_near[None] = near
+        self._n_drawn[None] = 0
+        for x, y in self._depth_bits:
+            self._depth_bits[x, y] = INF_DEPTH_BITS
+            self.visibility[x, y] = -1
+
+    @ti.kernel
+    def _clear_shadow_with_spheres(self, sphere_center: ti.template(), sphere_radius: ti.template(),
+                                   n_spheres: ti.i32):
+        # Spheres go into the shadow map analytically; this also clears it.
+        for i, j in self._shadow_bits:
+            r = self._shadow_radius[None]
+            x = ((i + 0.5) / self.shadow_res * 2.0 - 1.0) * r
+            y = ((j + 0.5) / self.shadow_res * 2.0 - 1.0) * r
+            best = INF_DEPTH
+            for s in range(n_spheres):
+                d = sphere_center[s] - self._shadow_center[None]
+                cx = d.dot(self._shadow_right[None])
+                cy = d.dot(self._shadow_up[None])
+                cz = d.dot(self._shadow_forward[None]) + SHADOW_DEPTH_MARGIN * r
+                rad = sphere_radius[s]
+                d2 = (x - cx) ** 2 + (y - cy) ** 2
+                if d2 < rad * rad:
+                    best = ti.min(best, ti.max(cz - ti.sqrt(rad * rad - d2), 0.0))
+            self._shadow_bits[i, j] = ti.bit_cast(ti.f32(best), ti.i32)
+
+    @ti.kernel
+    def _bin(self, vertices: ti.template(), triangles: ti.template(), tri_material: ti.template(),
+             n_candidates: ti.i32, first_round: ti.i32, mode: ti.template()):
+        self._n_reserved[None] = 0
+        self._n_written[None] = 0
+        self._n_deferred[None] = 0
+        for k in range(n_candidates):
+            t = k
+            if first_round == 0:
+                t = self._deferred_in[k]
+            if tri_material[t] != 0:
+                mask, poly, bbox = self._setup(vertices, triangles, t, mode)
+                for r in ti.static(range(6)):
+                    self._tri_poly[t, r] = ti.Vector([poly[r, 0], poly[r, 1], poly[r, 2]])
+                self._tri_mask[t] = mask
+                self._tri_bbox[t] = bbox
+                if mask != 0 and bbox[0] <= bbox[2] and bbox[1] <= bbox[3]:
+                    n_x = (bbox[2] - bbox[0]) // TILE + 1
+                    n_y = (bbox[3] - bbox[1]) // TILE + 1
+                    n = n_x * n_y
+                    slot = self.queue_capacity
+                    if self._n_reserved[None] < self.queue_capacity:  # keeps the counter bounded
+                        slot = ti.atomic_add(self._n_reserved[None], n)
+                    if slot + n <= self.queue_capacity:
+                        for j in range(n):
+                            ox = bbox[0] + (j % n_x) * TILE
+                            oy = bbox[1] + (j // n_x) * TILE
+                            self._item_triangle[slot + j] = t
+                            self._item_origin[slot + j] = ox + oy * ORIGIN_STRIDE
+                        # Successful reservations form the prefix [0, n_written).
+                        ti.atomic_max(self._n_written[None], slot + n)
+                        if ti.static(mode == MODE_DEPTH):
+                            ti.atomic_add(self._n_drawn[None], 1)
+                    else:
+                        # Queue full: retry this triangle in another round.
+                        self._deferred_out[ti.atomic_add(self._n_deferred[None], 1)] = t
+
+    @ti.kernel
+    def _take_deferred(self, n: ti.i32):
+        for k in range(n):
+            self._deferred_in[k] = self._deferred_out[k]
+
+    @ti.func
+    def _raster_pixel(self, t, s: ti.template(), px, py, mode: ti.template()):
+        a = self._tri_poly[t, 3 * s]
+        b = self._tri_poly[t, 3 * s + 1]
+        c = self._tri_poly[t, 3 * s + 2]
+        fx = px + 0.5
+        fy = py + 0.5
+        # Each weight belongs to the vertex opposite its edge.
+        ea = _edge(b.x, b.y, c.x, c.y, fx, fy)
+        eb = _edge(c.x, c.y, a.x, a.y, fx, fy)
+        ec = _edge(a.x, a.y, b.x, b.y, fx, fy)
+        if _covers(ea, _is_top_left(b.x, b.y, c.x, c.y)) & \
+                _covers(eb, _is_top_left(c.x, c.y, a.x, a.y)) & \
+                _covers(ec, _is_top_left(a.x, a.y, b.x, b.y)):
+            total = ea + eb + ec
+            if total > 0.0:
+                w = (ea * a.z + eb * b.z + ec * c.z) / total
+                if ti.static(mode == MODE_SHADOW):
+                    ti.atomic_min(self._shadow_bits[px, py], ti.bit_cast(w, ti.i32))
+                else:
+                    bits = ti.bit_cast(1.0 / w, ti.i32)
+                    if ti.static(mode == MODE_DEPTH):
+                        ti.atomic_min(self._depth_bits[px, py], bits)
+                    else:
+                        # The depth pass is a different kernel, and the compiler may
+                        # evaluate the same expression with different rounding there
+                        # (fused multiply-add, fast reciprocal), so match within a few
+                        # ULPs. Ties: the larger id wins, independent of thread order.
+                        if ti.abs(bits - self._depth_bits[px, py]) <= DEPTH_MATCH_ULPS:
+                            ti.atomic_max(self.visibility[px, py], t)
+
+    @ti.kernel
+    def _raster(self, mode: ti.template()):
+        # One thread per tile row; its pixel loop is unrolled at compile time.
+        for i, row in ti.ndrange(self._n_written[None], TILE):
+            t = self._item_triangle[i]
+            origin = self._item_origin[i]
+            bbox = self._tri_bbox[t]
+            ox = origin % ORIGIN_STRIDE
+            py = origin // ORIGIN_STRIDE + row
+            if py <= bbox[3]:
+                mask = self._tri_mask[t]
+                for dx in ti.static(range(TILE)):
+                    px = ox + dx
+                    if px <= bbox[2]:
+                        for s in ti.static(range(2)):
+                            if (mask >> s) & 1:
+                                self._raster_pixel(t, s, px, py, mode)
+
+    @ti.func
+    def _shadow_tap(self, x, y, ref):
+        # Bilinearly weighted depth comparisons: smooth lit fraction between texels.
+        u = x - 0.5
+        v = y - 0.5
+        i0 = ti.cast(ti.floor(u), ti.i32)
+        j0 = ti.cast(ti.floor(v), ti.i32)
+        fu = u - i0
+        fv = v - j0
+        lit = 0.0
+        for di, dj in ti.static(ti.ndrange(2, 2)):
+            i = i0 + di
+            j = j0 + dj
+            visible = 1.0
+            if 0 <= i < self.shadow_res and 0 <= j < self.shadow_res:
+                stored = ti.bit_cast(self._shadow_bits[i, j], ti.f32)
+                visible = ti.select(ref <= stored, 1.0, 0.0)
+            wu = fu if ti.static(di == 1) else 1.0 - fu
+            wv = fv if ti.static(dj == 1) else 1.0 - fv
+            lit += wu * wv * visible
+        return lit
+
+    @ti.func
+    def _shadow_factor(self, pos, normal, n_dot_l):
+        texel = 2.0 * self._shadow_radius[None] / self.shadow_res
+        spread = self._shadow_softness[None]
+        sin_theta = ti.sqrt(ti.max(1.0 - n_dot_l * n_dot_l, 0.0))
+        lift = SHADOW_NORMAL_OFFSET + (spread + SHADOW_SLOPE_REACH) * sin_theta
+        q = self._light_space(pos + normal * (lift * texel))
+        ref = q.z - SHADOW_DEPTH_BIAS * texel
+        lit = 0.0
+        for a, b in ti.static(ti.ndrange((-1, 2), (-1, 2))):
+            lit += self._shadow_tap(q.x + a * spread, q.y + b * spread, ref)
+        return lit / 9.0
+
+    @ti.func
+    def _sky(self, dir_y):
+        h = ti.min(ti.max(dir_y, 0.0), 1.0)
+        zenith = ti.Vector(SKY_ZENITH)
+        horizon = ti.Vector(SKY_HORIZON)
+        col = horizon + (zenith - horizon) * ti.sqrt(h)
+        if dir_y < 0.0:
+            col = horizon * (1.0 - 0.3 * ti.min(-dir_y * 4.0, 1.0))
+        return col
+
+    @ti.func
+    def _ground_albedo(self, pos, footprint, distance):
+        # Box-filtered checker (1 m squares): contrast fades as the pixel
+        # footprint grows, so distant ground does not alias.
+        w = ti.max(footprint, 1e-4)
+        p = ti.Vector([pos.x, pos.z])
+        filt = ti.Vector([0.0, 0.0])
+        for k in ti.static(range(2)):
+            a = ti.abs((p[k] - 0.5 * w) * 0.5 - ti.floor((p[k] - 0.5 * w) * 0.5) - 0.5)
+            b = ti.abs((p[k] + 0.5 * w) * 0.5 - ti.floor((p[k] + 0.5 * w) * 0.5) - 0.5)
+            filt[k] = 2.0 * (a - b) / w
+        checker = 0.5 - 0.5 * filt[0] * filt[1]
+        fade = ti.min(ti.max((distance - GROUND_FADE_START) / (GROUND_FADE_END - GROUND_FADE_START),
+                             0.0), 1.0)
+        checker = checker + (0.5 - checker) * fade
+        ga = self._color_ground_a[None]
+        gb = self._color_ground_b[None]
+        return ga + (gb - ga) * checker
+
+    @ti.kernel
+    def _shade(self, vertices: ti.template(), triangles: ti.template(), tri_material: ti.template(),
+               sphere_center: ti.template(), sphere_radius: ti.template(), n_spheres: ti.i32):
+        for px, py in self._radiance:
+            eye = self._cam_eye[None]
+            forward = self._cam_forward[None]
+            tan = self._cam_tan[None]
+            near = self._cam_near[None]
+            sx = (px + 0.5) / self.internal_res[0] * 2.0 - 1.0
+            sy = (py + 0.5) / self.internal_res[1] * 2.0 - 1.0
+            # Unit forward component: a point at view depth z is eye + ray * z.
+            ray = forward + self._cam_right[None] * (sx * tan[0]) + self._cam_up[None] * (sy * tan[1])
+            ray_len = ray.norm()
+            ray_dir = ray / ray_len
+
+            kind = KIND_SKY
+            best_z = INF_DEPTH
+            t_id = self.visibility[px, py]
+            if t_id >= 0:
+                kind = KIND_TRIANGLE
+                best_z = ti.bit_cast(self._depth_bits[px, py], ti.f32)
+            sphere_hit = -1
+            for s in range(n_spheres):
+                oc = eye - sphere_center[s]
+                rad = sphere_radius[s]
+                half_b = oc.dot(ray_dir)
+                disc = half_b * half_b - (oc.dot(oc) - rad * rad)
+                if disc >= 0.0:
+                    z = (-half_b - ti.sqrt(disc)) / ray_len
+                    if near <= z < best_z:
+                        best_z = z
+                        kind = KIND_SPHERE
+                        sphere_hit = s
+            if ray.y < 0.0 and eye.y > 0.0:
+                z = -eye.y / ray.y
+                if z < best_z:
+                    best_z = z
+                    kind = KIND_GROUND
+
+            color = self._sky(ray_dir.y)
+            if kind != KIND_SKY:
+                pos = eye + ray * best_z
+                normal = ti.Vector([0.0, 1.0, 0.0])
+                albedo = self._color_surface[None]
+                if kind == KIND_TRIANGLE:
+                    tri = triangles[t_id]
+                    v0 = vertices[tri[0]]
+                    normal = (vertices[tri[1]] - v0).cross(vertices[tri[2]] - v0).normalized()
+                    if tri_material[t_id] == 2:
+                        albedo = self._color_crack[None]
+                elif kind == KIND_SPHERE:
+                    normal = (pos - sphere_center[sphere_hit]).normalized()
+                    albedo = self._color_sphere[None]
+                else:
+                    pos.y = 0.0
+                    distance = best_z * ray_len
+                    # World size of one sample on the ground, stretched at grazing angles.
+                    footprint = distance * 2.0 * tan[1] / self.internal_res[1] / \
+                        ti.max(ti.abs(ray_dir.y), 0.05)
+                    albedo = self._ground_albedo(pos, footprint, distance)
+
+                light = self._light_dir[None]
+                n_dot_l = normal.dot(light)
+                direct = 0.0
+                if n_dot_l > 0.0:
+                    direct = n_dot_l * self._light_intensity[None] * self._shadow_factor(pos, normal, n_dot_l)
+                hemi = 0.5 + 0.5 * normal.y
+                ambient = (ti.Vector(AMBIENT_SKY) * hemi + ti.Vector(AMBIENT_GROUND) * (1.0 - hemi)) * \
+                    self._ambient[None]
+                color = albedo * (direct + ambient)
+                haze = 1.0 - ti.exp(-HAZE_DENSITY * best_z * ray_len)
+                color = color + (ti.Vector(SKY_HORIZON) - color) * haze
+            self._radiance[px, py] = color
+            self._sample_depth[px, py] = best_z
+
+    @ti.kernel
+    def _resolve(self):
+        for x, y in self.image:
+            acc = ti.Vector([0.0, 0.0, 0.0])
+            nearest = INF_DEPTH
+            for a, b in ti.static(ti.ndrange(self.ssaa, self.ssaa)):
+                acc += self._radiance[x * self.ssaa + a, y * self.ssaa + b]
+                nearest = ti.min(nearest, self._sample_depth[x * self.ssaa + a, y * self.ssaa + b])
+            self.image[x, y] = _linear_to_srgb(acc / (self.ssaa * self.ssaa))
+            self.depth[x, y] = nearest
+
+    # ------------------------------------------------------------------ driver
+    def _rasterize(self, vertices, triangles, tri_material, n_triangles, mode):
+        """Bin + raster in rounds until every triangle fit in the work queue.
+        Returns True when one round was enough (the queue can then be reused)."""
+        n_candidates = n_triangles
+        first_round = 1
+        while n_candidates > 0:
+            self._bin(vertices, triangles, tri_material, n_candidates, first_round, mode)
+            self._raster(mode)
+            deferred = int(self._n_deferred[None])
+            if deferred == 0:
+                return first_round == 1
+            self._take_deferred(deferred)
+            n_candidates = deferred
+            first_round = 0
+        return True
+
+    def render(self, camera, vertices, triangles, tri_material, n_triangles,
+               sphere_center, sphere_radius, n_spheres):
+        """Render one frame into `image` and `depth`.
+
+        Pass the same field objects every frame: they are template arguments,
+        so new objects trigger a recompile.
+        """
+        n_triangles = int(max(0, min(n_triangles, self.max_triangles, triangles.shape[0])))
+        n_spheres = int(max(0, min(n_spheres, sphere_center.shape[0])))
+        eye, forward, right, up = camera.basis()
+        tan_y = camera.tan_half_fov()
+        tan_x = tan_y * self.res[0] / self.res[1]
+        self._begin_frame(ti.math.vec3(*eye), ti.math.vec3(*forward), ti.math.vec3(*right),
+                          ti.math.vec3(*up), tan_x, tan_y, float(camera.near))
+
+        self._clear_shadow_with_spheres(sphere_center, sphere_radius, n_spheres)
+        self._rasterize(vertices, triangles, tri_material, n_triangles, MODE_SHADOW)
+
+        single_round = self._rasterize(vertices, triangles, tri_material, n_triangles, MODE_DEPTH)
+        if single_round:
+            # The queue still holds exactly the depth pass's items: same coverage.
+            self._raster(MODE_ID)
+        else:
+            self._rasterize(vertices, triangles, tri_material, n_triangles, MODE_ID)
+
+        self._shade(vertices, triangles, tri_material, sphere_center, sphere_radius, n_spheres)
+        self._resolve()
+
+    def to_numpy_rgb8(self):
+        """(H, W, 3) uint8, top row first (imageio/PIL layout)."""
+        rgb = self.image.to_numpy()
+        rgb8 = np.clip(rgb * 255.0 + 0.5, 0.0, 255.0).astype(np.uint8)
+        return np.ascontiguousarray(rgb8.transpose(1, 0, 2)[::-1])

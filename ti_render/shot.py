@@ -1,0 +1,92 @@
+"""One scene being simulated and drawn: the frame loop that the window and the video share.
+
+A Shot owns the World, the fragment mesh, the rasterizer and the camera; `frame()` advances
+the simulation by one display frame and draws it, and `record()` returns the per-frame
+figures of `render --stats` (keys and units as in CONTRACTS.md).
+"""
+import time
+
+import numpy as np
+import taichi as ti
+
+from ti_sim.build import ProjectileSchedule, build_world
+from ti_sim.config import Projectile
+
+from .camera import Camera
+from .fragments import FragmentMesh
+from .raster import Rasterizer
+
+STAGE_NAMES = ("sim", "dust", "raster", "volume", "composite")
+
+
+class Shot:
+    def __init__(self, scene, res=(640, 360), seed=0, fps=30, ssaa=1):
+        self.scene, self.res, self.seed, self.fps = scene, tuple(res), seed, fps
+        built = build_world(scene, seed=seed)
+        self.packing, self.world = built.packing, built.world
+        self.fragments = FragmentMesh(self.packing, self.world)
+        self.raster = Rasterizer(self.res, max_vertices=self.fragments.n_vertices,
+                                 max_triangles=self.fragments.n_triangles,
+                                 max_spheres=self.world.n_projectiles, ssaa=ssaa)
+        self.raster.set_material_colors(surface=scene.surface_color, crack=scene.crack_color)
+        lo, hi = self.packing.positions.min(0), self.packing.positions.max(0)
+        centre = 0.5 * (lo + hi)
+        centre[1] = 0.5 * hi[1]
+        self.raster.set_shadow_bounds(centre, 0.75 * float(np.linalg.norm(hi - lo)) + 2.0)
+        self.camera = self.home_camera()
+        self.schedule = ProjectileSchedule(scene.projectiles)
+        self.frame_index = 0
+        self.last_substeps = 0
+        self.ms = dict.fromkeys(STAGE_NAMES, 0.0)
+
+    def home_camera(self):
+        s = self.scene
+        return Camera(eye=s.camera_eye, target=s.camera_target, fov_y_deg=s.camera_fov)
+
+    def reset(self):
+        self.world.reset()
+        self.schedule.reset()
+        self.frame_index = 0
+
+    def step(self):
+        """Advance the simulation by one display frame (1 / fps seconds)."""
+        frame_dt = 1.0 / self.fps
+        start = time.perf_counter()
+        self.schedule.due(self.world, self.world.time + frame_dt)
+        self.last_substeps = self.world.advance(frame_dt)
+        ti.sync()
+        self.ms["sim"] = 1e3 * (time.perf_counter() - start)
+        self.frame_index += 1
+
+    def draw(self):
+        """Render the current state into `raster.image` (and `raster.depth`)."""
+        start = time.perf_counter()
+        self.fragments.update()
+        w = self.world
+        self.raster.render(self.camera, self.fragments.vertices, self.fragments.triangles,
+                           self.fragments.triangle_material, self.fragments.n_triangles,
+                           w.proj_x, w.proj_radius, w.n_projectiles)
+        ti.sync()
+        self.ms["raster"] = 1e3 * (time.perf_counter() - start)
+
+    def frame(self):
+        self.step()
+        self.draw()
+
+    def throw_from_camera(self, u, v):
+        """Throw the scene's click ball from the camera through screen point (u, v) in [0, 1]."""
+        origin, direction = self.camera.ray_through(u, v, self.res[0] / self.res[1])
+        ball = self.scene.click_projectile
+        start = origin + direction * (ball.radius + 0.3)
+        self.world.throw(Projectile(position=tuple(map(float, start)),
+                                    velocity=tuple(map(float, direction * self.scene.click_speed)),
+                                    radius=ball.radius, density=ball.density))
+
+    def record(self):
+        """This frame's figures for --stats (one read of the world's totals)."""
+        s = self.world.stats()
+        return {"frame": self.frame_index - 1, "t": s.t, "substeps": self.last_substeps,
+                "elements_alive": s.elements_alive, "bonds_intact": s.bonds_intact,
+                "bonds_broken": s.bonds_broken, "kinetic_energy": s.kinetic_energy,
+                "elastic_energy": s.elastic_energy, "grid_overflow": s.grid_overflow,
+                "ms": {k: round(v, 3) for k, v in self.ms.items()}}

@@ -1,0 +1,97 @@
+"""The interactive GGUI window: shows the Shot's image and turns input into actions.
+
+Left click throws a ball toward the cursor; right-drag orbits, middle-drag pans, +/- (or
+Page Up/Down) zoom; Space pauses, R resets, 1..9 switch scenes, Esc quits. GGUI reports no
+mouse-wheel events, so zoom is on the keyboard.
+"""
+import time
+
+import numpy as np
+import taichi as ti
+
+from scenes import SCENES
+
+from .shot import Shot
+
+ORBIT_SPEED = 4.0  # radians per window width dragged
+ZOOM_STEP = 1.15
+
+
+class WindowApp:
+    def __init__(self, scene, res=(640, 360), seed=0, headless=False):
+        self.res, self.seed = res, seed
+        self.window = ti.ui.Window(f"destruction - {scene.name}", res, vsync=False,
+                                   show_window=not headless)
+        self.canvas = self.window.get_canvas()
+        self.gui = self.window.get_gui()
+        self.shot = Shot(scene, res=res, seed=seed)
+        self.paused = False
+        self.drag_from = None
+        self.fps = 0.0
+
+    def switch_scene(self, index):
+        names = list(SCENES)
+        if index < len(names) and names[index] != self.shot.scene.name:
+            self.shot = Shot(SCENES[names[index]], res=self.res, seed=self.seed)
+
+    def handle_events(self):
+        w = self.window
+        for event in w.get_events(ti.ui.PRESS):
+            key = event.key
+            if key == ti.ui.ESCAPE:
+                w.running = False
+            elif key == ti.ui.SPACE:
+                self.paused = not self.paused
+            elif key in ("r", "R"):
+                self.shot.reset()
+            elif key in ("=", "+", "PageUp"):
+                self.shot.camera.zoom(1.0 / ZOOM_STEP)
+            elif key in ("-", "_", "PageDown"):
+                self.shot.camera.zoom(ZOOM_STEP)
+            elif len(key) == 1 and key in "123456789":
+                self.switch_scene(int(key) - 1)
+            elif key == ti.ui.LMB:
+                u, v = w.get_cursor_pos()
+                self.shot.throw_from_camera(u, v)
+        cursor = np.array(w.get_cursor_pos())
+        dragging = w.is_pressed(ti.ui.RMB) or w.is_pressed(ti.ui.MMB)
+        if dragging and self.drag_from is not None:
+            du, dv = cursor - self.drag_from
+            if w.is_pressed(ti.ui.RMB):
+                self.shot.camera.orbit(-ORBIT_SPEED * du, -ORBIT_SPEED * dv * self.res[1] / self.res[0])
+            else:
+                distance = self.shot.camera.distance()
+                self.shot.camera.pan(-du * distance, -dv * distance)
+        self.drag_from = cursor if dragging else None
+
+    def hud(self):
+        s = self.shot.world.stats()
+        broken = sum(s.bonds_broken.values())
+        ms = self.shot.ms
+        with self.gui.sub_window("stats", 0.01, 0.01, 0.36, 0.2) as g:
+            g.text(f"{self.shot.scene.name}  {self.fps:5.1f} fps  t = {s.t:6.2f} s" + ("  PAUSED" if self.paused else ""))
+            g.text(f"elements {s.elements_alive}   bonds {s.bonds_intact} intact / {broken} broken")
+            g.text(f"sim {ms['sim']:.1f} ms ({self.shot.last_substeps} substeps)  raster {ms['raster']:.1f} ms")
+            g.text("click: throw  RMB: orbit  +/-: zoom  space R 1-9 Esc")
+
+    def loop(self, max_frames=None, screenshot=None):
+        frames = 0
+        last = time.perf_counter()
+        while self.window.running:
+            self.handle_events()
+            if not self.paused:
+                self.shot.step()
+            self.shot.draw()
+            self.canvas.set_image(self.shot.raster.image)
+            now = time.perf_counter()
+            self.fps = 0.9 * self.fps + 0.1 / max(now - last, 1e-6) if frames else 1.0 / max(now - last, 1e-6)
+            last = now
+            self.hud()
+            frames += 1
+            if max_frames is not None and frames >= max_frames:
+                if screenshot:
+                    self.window.save_image(screenshot)
+                break
+            self.window.show()
+        if screenshot and (max_frames is None or frames < max_frames):
+            self.window.save_image(screenshot)
