@@ -11,7 +11,7 @@ import sys
 import time
 
 from scenes import DEFAULT_SCENE, SCENES, get_scene
-from ti_render.output import FrameWriter, OutputError, check_writable
+from ti_render.output import FrameWriter, OutputError, check_image_path, check_writable
 from ti_sim.config import ConfigError
 
 ARCHS = ("cpu", "vulkan", "cuda", "gpu")
@@ -171,7 +171,7 @@ def cmd_run(args):
     scene = scene_named(args.scene)
     res = parse_res(args.res)
     if args.screenshot:
-        check_writable(args.screenshot)
+        check_image_path(args.screenshot)
     problem = None if args.headless else display_problem()
     arch = init_taichi(args.arch, args.seed)
     if problem is None:

@@ -24,6 +24,9 @@ class Scene:
     solver: SolverConfig = field(default_factory=SolverConfig)
     projectiles: tuple = ()
     """Projectile throws with their times."""
+    settle_time: float = 0.0
+    """Seconds of damped settling under gravity before t = 0 (cached), so a standing object
+    starts in static equilibrium; 0 starts from the unstressed packing."""
     anchor_below: float | None = None
     """Elements whose centre lies below this height (m) are anchored to the ground."""
     camera_eye: tuple = (6.0, 3.0, -7.0)

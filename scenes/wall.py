@@ -24,6 +24,7 @@ SCENE = Scene(
     projectiles=(Projectile(position=(0.3, 1.1, -3.0), velocity=(0.0, 0.5, 14.0), radius=0.22,
                             time=0.05),),
     anchor_below=0.1,
+    settle_time=0.15,
     camera_eye=(4.5, 2.4, -6.5),
     camera_target=(0.0, 1.1, 0.0),
 )

@@ -61,3 +61,11 @@ class FrameWriter:
     def close(self):
         if self.writer is not None:
             self.writer.close()
+
+
+def check_image_path(path: str) -> None:
+    """A single picture (screenshot): .png or .jpg in a writable folder."""
+    ext = os.path.splitext(path)[1].lower()
+    if ext not in (".png", ".jpg", ".jpeg"):
+        raise OutputError(f"screenshot {path!r} must end in .png or .jpg.")
+    check_writable(os.path.join(os.path.dirname(os.path.abspath(path)), ""))

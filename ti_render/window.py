@@ -25,6 +25,7 @@ class WindowApp:
         self.canvas = self.window.get_canvas()
         self.gui = self.window.get_gui()
         self.shot = Shot(scene, res=res, seed=seed)
+        self.headless = headless  # GGUI has no input events without a shown window
         self.paused = False
         self.drag_from = None
         self.fps = 0.0
@@ -68,7 +69,7 @@ class WindowApp:
         s = self.shot.world.stats()
         broken = sum(s.bonds_broken.values())
         ms = self.shot.ms
-        with self.gui.sub_window("stats", 0.01, 0.01, 0.36, 0.2) as g:
+        with self.gui.sub_window("stats", 0.01, 0.01, 0.55, 0.24) as g:
             g.text(f"{self.shot.scene.name}  {self.fps:5.1f} fps  t = {s.t:6.2f} s" + ("  PAUSED" if self.paused else ""))
             g.text(f"elements {s.elements_alive}   bonds {s.bonds_intact} intact / {broken} broken")
             g.text(f"sim {ms['sim']:.1f} ms ({self.shot.last_substeps} substeps)  raster {ms['raster']:.1f} ms")
@@ -78,7 +79,8 @@ class WindowApp:
         frames = 0
         last = time.perf_counter()
         while self.window.running:
-            self.handle_events()
+            if not self.headless:
+                self.handle_events()
             if not self.paused:
                 self.shot.step()
             self.shot.draw()
@@ -92,6 +94,7 @@ class WindowApp:
                 if screenshot:
                     self.window.save_image(screenshot)
                 break
-            self.window.show()
+            if not self.headless:
+                self.window.show()
         if screenshot and (max_frames is None or frames < max_frames):
             self.window.save_image(screenshot)

@@ -2,6 +2,9 @@
 import os
 from dataclasses import dataclass
 
+import numpy as np
+
+from .cache import cached
 from .config import ConfigError
 from .packing import Packing, PackingError, pack_mesh
 from .world import World
@@ -32,9 +35,28 @@ def build_world(scene, seed: int = 0, with_pieces: bool = True, spacing: float |
                 material=None, solver=None) -> Built:
     """Packing plus World for `scene`; projectiles are thrown later by the scheduler."""
     packing = build_packing(scene, seed, with_pieces, spacing)
-    world = World(packing, material or scene.material, solver or scene.solver,
-                  kinematic=scene.anchored(packing.positions))
+    material, solver = material or scene.material, solver or scene.solver
+    anchored = scene.anchored(packing.positions)
+    world = World(packing, material, solver, kinematic=anchored)
+    if scene.settle_time > 0.0:
+        settle_in_place(world, packing, anchored, scene.settle_time)
     return Built(scene=scene, packing=packing, world=world)
+
+
+SETTLE_VERSION = 1
+
+
+def settle_in_place(world, packing, anchored, duration):
+    """Start from static equilibrium under gravity (World.settle), cached by its inputs."""
+    m = world.material
+    # critical damping of a wave crossing the object once, which is its slowest elastic mode
+    size = float(np.ptp(packing.positions, axis=0).max())
+    damping_rate = 2.0 * np.pi * np.sqrt(m.youngs_modulus / m.density) / size
+    key = (SETTLE_VERSION, packing.positions, packing.bonds, packing.bond_area, anchored,
+           repr(m), repr(world.solver), duration)
+    state = cached(os.path.join(CACHE_DIR, "settle"), key,
+                   lambda: world.settle(duration, damping_rate))
+    world.set_initial(state["u"], state["q"])
 
 
 class ProjectileSchedule:

@@ -83,8 +83,9 @@ class SolverConfig:
     dt: float | None = None
     """Substep, s. None: derived from the stiffest spring and lightest element
     (dt = dt_safety * 2 / omega_max). A value above the stable limit is refused."""
-    dt_safety: float = 0.5
-    """Fraction of the stability limit 2/omega_max used when dt is derived, in (0, 1]."""
+    dt_safety: float = 0.8
+    """Fraction of the stability limit 2/omega_max used when dt is derived, in (0, 1]. The bound
+    is a Gershgorin estimate: on the wall packing 1.0x ran stable and 1.5x blew up."""
     global_damping: float = 0.0
     """Velocity damping rate, 1/s (0 for physics; >0 only for dynamic relaxation to statics)."""
     ground: bool = True

@@ -214,6 +214,28 @@ class World:
         self.log_count[None] = 0
         self.grid_overflow[None] = 0
 
+    def settle(self, duration: float, damping_rate: float) -> dict:
+        """Let the object come to rest under gravity (bonds unbreakable, heavy damping) and make
+        that the state `reset` returns to: a scene then starts in static equilibrium instead of
+        being dropped into its own weight, whose dynamic overshoot would break its base.
+        Returns the settled displacements and orientations and the largest residual speed."""
+        limits = self.limit.to_numpy()
+        self.limit.from_numpy(limits * 1e6)
+        self.global_damping[None] = damping_rate
+        self.advance(duration)
+        self.limit.from_numpy(limits)
+        self.set_parameters()
+        settled = {"u": self.u.to_numpy(), "q": self.q.to_numpy(),
+                   "residual_speed": np.array(float(np.abs(self.v.to_numpy()).max()))}
+        self.set_initial(settled["u"], settled["q"])
+        return settled
+
+    def set_initial(self, u, q):
+        """Make displacements u and orientations q (at rest) the state `reset` returns to."""
+        self.initial["u"] = np.ascontiguousarray(u, np.float32)
+        self.initial["q"] = np.ascontiguousarray(q, np.float32)
+        self.reset()
+
     def set_state(self, x=None, v=None, q=None, w=None):
         """Overwrite element state from numpy arrays (tests, prescribed kinematics)."""
         if x is not None:
@@ -426,7 +448,8 @@ class World:
                     energy += e
             self.force[i] = force
             self.torque[i] = torque
-            self.contact_energy[i] = energy
+            # a kinematic element is held by the world: its ground overlap stores no energy
+            self.contact_energy[i] = energy if not self.kinematic[i] else 0.0
 
     @ti.func
     def stage_projectile_forces(self, dt: ti.f32, t: ti.f32):
