@@ -15,13 +15,15 @@ def wall_mesh():
 
 SCENE = Scene(
     name="wall",
-    summary="a 4 x 2.5 m wall of ~3,000 bonded elements anchored at its base, hit by a steel ball",
+    summary="a 4 x 2.5 m wall of 3,000 bonded elements anchored at its base, smashed by a steel ball",
     mesh=wall_mesh,
     spacing=0.1,
-    material=MaterialConfig(density=2000.0, youngs_modulus=5.0e7, tensile_strain_limit=1.5e-3,
-                            shear_strain_limit=3.0e-3, bending_angle_limit=0.02,
-                            twist_angle_limit=0.03, restitution=0.3, friction=0.6),
-    projectiles=(Projectile(position=(0.3, 1.1, -3.0), velocity=(0.0, 0.5, 14.0), radius=0.22,
+    # brittle in tension, tough in shear: cracks run through the wall and it breaks into
+    # chunks instead of being punched through element by element
+    material=MaterialConfig(density=2000.0, youngs_modulus=5.0e7, tensile_strain_limit=0.7e-3,
+                            shear_strain_limit=8.0e-3, bending_angle_limit=0.03,
+                            twist_angle_limit=0.04, restitution=0.3, friction=0.6),
+    projectiles=(Projectile(position=(0.3, 1.2, -1.5), velocity=(0.0, 0.3, 8.0), radius=0.4,
                             time=0.05),),
     anchor_below=0.1,
     settle_time=0.15,
