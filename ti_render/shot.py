@@ -37,6 +37,7 @@ class Shot:
         self.schedule = ProjectileSchedule(scene.projectiles)
         self.frame_index = 0
         self.last_substeps = 0
+        self.last_sim_dt = 0.0
         self.ms = dict.fromkeys(STAGE_NAMES, 0.0)
 
     def home_camera(self):
@@ -48,14 +49,17 @@ class Shot:
         self.schedule.reset()
         self.frame_index = 0
 
-    def step(self):
-        """Advance the simulation by one display frame (1 / fps seconds)."""
+    def step(self, max_substeps=None):
+        """Advance the simulation by one display frame (1 / fps seconds), or by at most
+        max_substeps substeps of it (the window's budget: slow motion instead of a stall)."""
         frame_dt = 1.0 / self.fps
         start = time.perf_counter()
+        before = self.world.time
         self.schedule.due(self.world, self.world.time + frame_dt)
-        self.last_substeps = self.world.advance(frame_dt)
+        self.last_substeps = self.world.advance(frame_dt, max_substeps=max_substeps)
         ti.sync()
         self.ms["sim"] = 1e3 * (time.perf_counter() - start)
+        self.last_sim_dt = self.world.time - before
         self.frame_index += 1
 
     def draw(self):

@@ -15,6 +15,8 @@ from .shot import Shot
 
 ORBIT_SPEED = 4.0  # radians per window width dragged
 ZOOM_STEP = 1.15
+SIM_BUDGET_MS = 60.0
+"""Simulation time per displayed frame; beyond it the window shows slow motion."""
 
 
 class WindowApp:
@@ -65,12 +67,21 @@ class WindowApp:
                 self.shot.camera.pan(-du * distance, -dv * distance)
         self.drag_from = cursor if dragging else None
 
+    def substep_budget(self):
+        """Substeps that fit SIM_BUDGET_MS at the last measured cost (None before measuring)."""
+        if not self.shot.last_substeps:
+            return None
+        per_substep = self.shot.ms["sim"] / self.shot.last_substeps
+        return max(1, int(SIM_BUDGET_MS / max(per_substep, 1e-3)))
+
     def hud(self):
         s = self.shot.world.stats()
         broken = sum(s.bonds_broken.values())
         ms = self.shot.ms
-        with self.gui.sub_window("stats", 0.01, 0.01, 0.55, 0.24) as g:
-            g.text(f"{self.shot.scene.name}  {self.fps:5.1f} fps  t = {s.t:6.2f} s" + ("  PAUSED" if self.paused else ""))
+        with self.gui.sub_window("stats", 0.01, 0.01, 0.62, 0.26) as g:
+            realtime = self.shot.last_sim_dt * self.fps  # simulated seconds per wall second
+            pace = "PAUSED" if self.paused else (f"slow motion x{realtime:.2f}" if realtime < 0.95 else "real time")
+            g.text(f"{self.shot.scene.name}  {self.fps:5.1f} fps  t = {s.t:6.2f} s  {pace}")
             g.text(f"elements {s.elements_alive}   bonds {s.bonds_intact} intact / {broken} broken")
             g.text(f"sim {ms['sim']:.1f} ms ({self.shot.last_substeps} substeps)  raster {ms['raster']:.1f} ms")
             g.text("click: throw  RMB: orbit  +/-: zoom  space R 1-9 Esc")
@@ -82,7 +93,7 @@ class WindowApp:
             if not self.headless:
                 self.handle_events()
             if not self.paused:
-                self.shot.step()
+                self.shot.step(max_substeps=self.substep_budget())
             self.shot.draw()
             self.canvas.set_image(self.shot.raster.image)
             now = time.perf_counter()

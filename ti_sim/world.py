@@ -266,9 +266,12 @@ class World:
         count = max(1, int(math.ceil(frame_dt / self.dt_max - 1e-9)))
         return count, frame_dt / count
 
-    def advance(self, duration: float, megakernel: bool = True):
-        """Advance by `duration` seconds in equal stable substeps (no host sync inside)."""
+    def advance(self, duration: float, megakernel: bool = True, max_substeps: int | None = None):
+        """Advance by `duration` seconds in equal stable substeps (no host sync inside); with
+        max_substeps, stop after that many (less simulated time: slow motion)."""
         count, dt = self.substeps_for(duration)
+        if max_substeps is not None:
+            count = max(1, min(count, int(max_substeps)))
         step = self.substep if megakernel else self.substep_separate
         for _ in range(count):
             step(dt, self.time)
