@@ -94,6 +94,8 @@ class SolverConfig:
     """Capacity of the projectile pool (balls thrown by the scene or by clicks)."""
     cell_capacity: int = 32
     """Elements per hashed neighbour-grid cell; overflow is counted and reported."""
+    neighbor_capacity: int = 32
+    """Contact candidates per element (Verlet list); overflow is counted and reported."""
     break_log_capacity: int = 1 << 16
     """Broken bonds logged with mode, time and position (the count keeps going past it)."""
 
@@ -105,7 +107,7 @@ class SolverConfig:
             _positive(owner, "dt", self.dt)
         _in_range(owner, "dt_safety", self.dt_safety, 0.0, 1.0, lo_open=True)
         _in_range(owner, "global_damping", self.global_damping, 0.0, 1e6)
-        for name in ("max_projectiles", "cell_capacity", "break_log_capacity"):
+        for name in ("max_projectiles", "cell_capacity", "neighbor_capacity", "break_log_capacity"):
             value = getattr(self, name)
             if not (isinstance(value, int) and value >= 1):
                 raise ConfigError(f"solver.{name} must be a positive integer, got {value!r}.")

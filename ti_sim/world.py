@@ -17,11 +17,15 @@ from .config import ConfigError, MaterialConfig, Projectile, SolverConfig
 from .contacts import CONTACT_STIFFNESS_FACTOR, contact_force, contact_stiffness, damping_coefficient, effective_radius
 from .rigid import quat_from_rotvec, quat_mul, vec3, vec4
 
+NEIGHBOR_SKIN = 0.25
+"""Verlet skin as a fraction of the mean element radius: larger means fewer rebuilds but more
+candidates per element."""
+
 GROUND_RADIUS = 1.0e6
 """Radius standing in for the rigid ground in r_eff = 2 r_i r_j / (r_i + r_j) (-> 2 r_i)."""
 
-STAGES = ("grid_clear", "grid_insert", "grid_sort", "bonds", "element_forces",
-          "projectile_forces", "integrate")
+STAGES = ("grid_decide", "grid_clear", "grid_insert", "grid_sort", "neighbor_lists", "bonds",
+          "element_forces", "projectile_forces", "integrate")
 """Top-level loops of one substep, in order; the megakernel runs them in one launch."""
 
 
@@ -65,6 +69,7 @@ class World:
                               f"{self.dt_limit:.3g} s or leave dt unset to sub-step automatically.")
         self.dt_max = solver.dt if solver.dt is not None else solver.dt_safety * self.dt_limit
         self.max_radius = float(packing.radii.max())
+        self.skin = NEIGHBOR_SKIN * float(packing.radii.mean())
         self.cell_size = 2.0 * self.max_radius
         self._allocate(n, max(self.n_bonds, 1), solver)
         self._upload(packing, mass, inertia, kin, consts)
@@ -125,6 +130,16 @@ class World:
         self.cell_capacity = solver.cell_capacity
         self.cell_count = ti.field(i32, self.table_size)
         self.cell_items = ti.field(i32, (self.table_size, solver.cell_capacity))
+        self.grid_cell = ti.Vector.field(3, i32, n)  # cell each element was binned in
+        # Verlet lists: contact candidates within r_i + r_j + skin, rebuilt (with the grid) only
+        # when some element has moved more than skin / 2 since the last build
+        self.neighbor_capacity = solver.neighbor_capacity
+        self.neighbor_count = ti.field(i32, n)
+        self.neighbors = ti.field(i32, (n, solver.neighbor_capacity))
+        self.binned_u = ti.Vector.field(3, f32, n)
+        self.drift_exceeded = ti.field(i32, ())
+        self.rebuild = ti.field(i32, ())
+        self.rebuilds = ti.field(i32, ())
         # run-time parameters (0-D, so sliders never recompile)
         self.gravity = ti.Vector.field(3, f32, ())
         self.youngs_modulus = ti.field(f32, ())
@@ -213,6 +228,8 @@ class World:
             self.broken_count[k] = 0
         self.log_count[None] = 0
         self.grid_overflow[None] = 0
+        self.drift_exceeded[None] = 1
+        self.rebuilds[None] = 0
 
     def settle(self, duration: float, damping_rate: float) -> dict:
         """Let the object come to rest under gravity (bonds unbreakable, heavy damping) and make
@@ -238,6 +255,7 @@ class World:
 
     def set_state(self, x=None, v=None, q=None, w=None):
         """Overwrite element state from numpy arrays (tests, prescribed kinematics)."""
+        self.drift_exceeded[None] = 1  # positions may jump: rebuild the neighbour lists
         if x is not None:
             self.u.from_numpy(np.ascontiguousarray(x - self.rest_position.to_numpy(), np.float32))
         for name, value in (("v", v), ("q", q), ("w", w)):
@@ -298,25 +316,38 @@ class World:
         return h & (self.table_size - 1)
 
     @ti.func
+    def stage_grid_decide(self, dt: ti.f32, t: ti.f32):
+        for _ in range(1):
+            self.rebuild[None] = self.drift_exceeded[None]
+            if self.rebuild[None]:
+                self.drift_exceeded[None] = 0
+                self.rebuilds[None] += 1
+
+    @ti.func
     def stage_grid_clear(self, dt: ti.f32, t: ti.f32):
         for h in self.cell_count:
-            self.cell_count[h] = 0
+            if self.rebuild[None]:
+                self.cell_count[h] = 0
 
     @ti.func
     def stage_grid_insert(self, dt: ti.f32, t: ti.f32):
         for i in self.u:
-            h = self.bucket_of(self.cell_of(self.position(i)))
-            slot = ti.atomic_add(self.cell_count[h], 1)
-            if slot < self.cell_capacity:
-                self.cell_items[h, slot] = i
-            else:
-                ti.atomic_add(self.grid_overflow[None], 1)
+            if self.rebuild[None]:
+                cell = self.cell_of(self.position(i))
+                self.grid_cell[i] = cell
+                self.binned_u[i] = self.u[i]
+                h = self.bucket_of(cell)
+                slot = ti.atomic_add(self.cell_count[h], 1)
+                if slot < self.cell_capacity:
+                    self.cell_items[h, slot] = i
+                else:
+                    ti.atomic_add(self.grid_overflow[None], 1)
 
     @ti.func
     def stage_grid_sort(self, dt: ti.f32, t: ti.f32):
         # insertion order depends on threads; sorting each bucket makes force sums repeatable
         for h in self.cell_count:
-            count = ti.min(self.cell_count[h], self.cell_capacity)
+            count = ti.min(self.cell_count[h], self.cell_capacity) if self.rebuild[None] else 0
             for a in range(1, count):
                 key = self.cell_items[h, a]
                 b = a - 1
@@ -324,6 +355,29 @@ class World:
                     self.cell_items[h, b + 1] = self.cell_items[h, b]
                     b -= 1
                 self.cell_items[h, b + 1] = key
+
+    @ti.func
+    def stage_neighbor_lists(self, dt: ti.f32, t: ti.f32):
+        for i in self.u:
+            if self.rebuild[None]:
+                xi, ri = self.position(i), self.radius[i]
+                reach = ri + self.max_radius + self.skin
+                lo, hi = self.cell_of(xi - reach), self.cell_of(xi + reach)
+                count = 0
+                for cx, cy, cz in ti.ndrange((lo[0], hi[0] + 1), (lo[1], hi[1] + 1), (lo[2], hi[2] + 1)):
+                    cell = ti.Vector([cx, cy, cz])
+                    h = self.bucket_of(cell)
+                    for s in range(ti.min(self.cell_count[h], self.cell_capacity)):
+                        j = self.cell_items[h, s]
+                        # the cell test skips elements of another cell hashed to this bucket
+                        if j != i and (self.position(j) - xi).norm() < ri + self.radius[j] + self.skin \
+                                and (self.grid_cell[j] == cell).all():
+                            if count < self.neighbor_capacity:
+                                self.neighbors[i, count] = j
+                                count += 1
+                            else:
+                                ti.atomic_add(self.grid_overflow[None], 1)
+                self.neighbor_count[i] = count
 
     @ti.func
     def stage_bonds(self, dt: ti.f32, t: ti.f32):
@@ -414,31 +468,22 @@ class World:
                     force -= self.bond_force[b]
                     torque += self.bond_torque_j[b]
             energy = 0.0
-            # only the cells that the sphere of possible partners (radius r_i + r_max) overlaps
-            reach = ri + self.max_radius
-            lo, hi = self.cell_of(xi - reach), self.cell_of(xi + reach)
-            for cx, cy, cz in ti.ndrange((lo[0], hi[0] + 1), (lo[1], hi[1] + 1), (lo[2], hi[2] + 1)):
-                cell = ti.Vector([cx, cy, cz])
-                h = self.bucket_of(cell)
-                for s in range(ti.min(self.cell_count[h], self.cell_capacity)):
-                    j = self.cell_items[h, s]
-                    xj = self.position(j)
-                    delta = xj - xi
-                    dist = delta.norm()
-                    overlap = ri + self.radius[j] - dist
-                    # the cell test skips elements of another cell hashed to this bucket
-                    if overlap > 0.0 and j != i and dist > 1e-9 and (self.cell_of(xj) == cell).all() \
-                            and not self.bonded_intact(i, j):
-                        normal = delta / dist
-                        k_cn = contact_stiffness(self.youngs_modulus[None], effective_radius(ri, self.radius[j]))
-                        eta = damping_coefficient(k_cn, 1.0 / self.mass[i], 1.0 / self.mass[j], self.contact_zeta[None])
-                        arm_i = normal * (ri - 0.5 * overlap)
-                        arm_j = -normal * (self.radius[j] - 0.5 * overlap)
-                        f, tq, e = contact_force(normal, overlap, arm_i, arm_j, self.v[i], self.v[j],
-                                                 self.w[i], self.w[j], k_cn, eta, self.friction[None])
-                        force += f
-                        torque += tq
-                        energy += 0.5 * e
+            for s in range(self.neighbor_count[i]):
+                j = self.neighbors[i, s]
+                delta = self.position(j) - xi
+                dist = delta.norm()
+                overlap = ri + self.radius[j] - dist
+                if overlap > 0.0 and dist > 1e-9 and not self.bonded_intact(i, j):
+                    normal = delta / dist
+                    k_cn = contact_stiffness(self.youngs_modulus[None], effective_radius(ri, self.radius[j]))
+                    eta = damping_coefficient(k_cn, 1.0 / self.mass[i], 1.0 / self.mass[j], self.contact_zeta[None])
+                    arm_i = normal * (ri - 0.5 * overlap)
+                    arm_j = -normal * (self.radius[j] - 0.5 * overlap)
+                    f, tq, e = contact_force(normal, overlap, arm_i, arm_j, self.v[i], self.v[j],
+                                             self.w[i], self.w[j], k_cn, eta, self.friction[None])
+                    force += f
+                    torque += tq
+                    energy += 0.5 * e
             f, tq, e = self.ground_contact(xi, self.v[i], self.w[i], ri, 1.0 / self.mass[i])
             force += f
             torque += tq
@@ -460,7 +505,8 @@ class World:
             force = vec3(0.0)
             if self.proj_active[p]:
                 force = self.proj_mass[p] * self.gravity[None]
-                reach = self.proj_radius[p] + 0.5 * self.cell_size
+                # elements sit within skin / 2 of where they were binned
+                reach = self.proj_radius[p] + self.max_radius + 0.5 * self.skin
                 lo = self.cell_of(self.proj_x[p] - reach)
                 hi = self.cell_of(self.proj_x[p] + reach)
                 for cx, cy, cz in ti.ndrange((lo[0], hi[0] + 1), (lo[1], hi[1] + 1), (lo[2], hi[2] + 1)):
@@ -468,7 +514,7 @@ class World:
                     h = self.bucket_of(cell)
                     for s in range(ti.min(self.cell_count[h], self.cell_capacity)):
                         i = self.cell_items[h, s]
-                        if (self.cell_of(self.position(i)) == cell).all():
+                        if (self.grid_cell[i] == cell).all():
                             f, _, _ = self.element_projectile_contact(i, p)
                             force -= f
                 f, _, _ = self.ground_contact(self.proj_x[p], self.proj_v[p], vec3(0.0),
@@ -493,6 +539,8 @@ class World:
             self.v[i] = v_new
             self.w[i] = w_new
             self.u[i] += dt * v_new
+            if (self.u[i] - self.binned_u[i]).norm_sqr() > 0.25 * self.skin * self.skin:
+                self.drift_exceeded[None] = 1  # every writer stores 1: no atomic needed
             self.q[i] = quat_mul(quat_from_rotvec(w_new * dt), self.q[i]).normalized()
         for p in self.proj_x:
             if self.proj_active[p]:
@@ -505,9 +553,11 @@ class World:
     @ti.kernel
     def substep(self, dt: ti.f32, t: ti.f32):
         """One substep in one launch; each stage is a top-level (parallel) loop."""
+        self.stage_grid_decide(dt, t)
         self.stage_grid_clear(dt, t)
         self.stage_grid_insert(dt, t)
         self.stage_grid_sort(dt, t)
+        self.stage_neighbor_lists(dt, t)
         self.stage_bonds(dt, t)
         self.stage_element_forces(dt, t)
         self.stage_projectile_forces(dt, t)
