@@ -19,11 +19,13 @@ SCENE = Scene(
     summary="a tilted 2 m stone slab dropped from 2 m onto the ground, breaking on impact",
     mesh=slab_mesh,
     spacing=0.07,
-    material=MaterialConfig(density=2500.0, youngs_modulus=5.0e7, tensile_strain_limit=1.0e-3,
-                            shear_strain_limit=2.0e-3, bending_angle_limit=0.012,
-                            twist_angle_limit=0.02, restitution=0.2, friction=0.7),
-    camera_eye=(3.5, 2.0, -4.5),
-    camera_target=(0.0, 0.8, 0.0),
-    surface_color=(0.55, 0.56, 0.6),
-    crack_color=(0.8, 0.8, 0.76),
+    # an impact strains the soft interactive material ~v/c, far more than real stone, so the
+    # limits are raised by about sqrt(E_stone / E): the same breaking pattern at this stiffness
+    material=MaterialConfig(density=2500.0, youngs_modulus=5.0e7, tensile_strain_limit=8.0e-3,
+                            shear_strain_limit=2.0e-2, bending_angle_limit=0.06,
+                            twist_angle_limit=0.08, restitution=0.2, friction=0.7),
+    camera_eye=(2.6, 1.7, -3.4),
+    camera_target=(0.0, 0.5, 0.0),
+    surface_color=(0.74, 0.62, 0.45),
+    crack_color=(0.9, 0.84, 0.72),
 )
