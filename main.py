@@ -12,9 +12,11 @@ import time
 
 from scenes import DEFAULT_SCENE, SCENES, get_scene
 from ti_render.output import FrameWriter, OutputError, check_image_path, check_writable
-from ti_sim.config import ConfigError
+from ti_sim.config import ConfigError, replace
 
 ARCHS = ("cpu", "vulkan", "cuda", "gpu")
+FALLBACK_FRAMES = 90
+"""Frames rendered to out/<scene>.mp4 when `run` finds no display (3 s at 30 fps)."""
 MAX_RES = 7680
 
 
@@ -33,7 +35,7 @@ def note(message: str) -> None:
 
 class Parser(argparse.ArgumentParser):
     def error(self, message):
-        fail(message[:1].upper() + message[1:].rstrip(".") + f" (see `python main.py {self.prog.split()[-1]} --help`).")
+        fail(message[:1].upper() + message[1:].rstrip(".") + f" (see `python {self.prog} --help`).")
 
 
 def parse_res(text: str):
@@ -145,7 +147,7 @@ def check_stats_path(path):
 
 
 def cmd_render(args):
-    scene = scene_named(args.scene)
+    scene = scene_named(args.scene, args.dt)
     res = parse_res(args.res)
     check_writable(args.out)
     check_stats_path(args.stats)
@@ -153,11 +155,15 @@ def cmd_render(args):
     return render_video(scene, res, args.frames, args.fps, args.out, args.stats, args.seed, arch)
 
 
-def scene_named(name):
+def scene_named(name, dt=None):
+    """The scene called `name`, with the substep overridden when --dt is given."""
     try:
-        return get_scene(name)
+        scene = get_scene(name)
     except ValueError as err:
         raise UsageError(str(err)) from None
+    if dt is not None:
+        scene = dataclasses.replace(scene, solver=replace(scene.solver, dt=dt))
+    return scene
 
 
 def display_problem():
@@ -168,7 +174,7 @@ def display_problem():
 
 
 def cmd_run(args):
-    scene = scene_named(args.scene)
+    scene = scene_named(args.scene, args.dt)
     res = parse_res(args.res)
     if args.screenshot:
         check_image_path(args.screenshot)
@@ -186,7 +192,7 @@ def cmd_run(args):
     out = os.path.join("out", f"{scene.name}.mp4")
     note(f"{problem}: rendering {scene.name!r} to {out} instead.")
     check_writable(out)
-    return render_video(scene, res, args.frames or 150, 30, out, None, args.seed, arch)
+    return render_video(scene, res, args.frames or FALLBACK_FRAMES, 30, out, None, args.seed, arch)
 
 
 def cmd_bench(args):
@@ -203,6 +209,8 @@ def build_parser():
         p.add_argument("--arch", default="cpu", choices=ARCHS, help="Taichi backend (default cpu)")
         p.add_argument("--res", default="640x360", help="image size WIDTHxHEIGHT")
         p.add_argument("--seed", default=0, type=non_negative_int, help="packing and jitter seed")
+        p.add_argument("--dt", default=None, type=float,
+                       help="substep in seconds (default: derived from the stability limit)")
 
     run = sub.add_parser("run", help="interactive window")
     common(run)
