@@ -7,7 +7,7 @@ twist k_t = a E J / L (a = material.shear_ratio). The spring acts at the face ce
 import numpy as np
 import taichi as ti
 
-from .rigid import quat_conj, quat_mul, quat_rotate, quat_to_rotvec, vec3
+from .rigid import quat_conj, quat_mul, quat_rotate, quat_to_rotvec
 
 # Break modes, as logged and reported; 0 means the bond is intact.
 MODES = ("tension", "shear", "bending", "twist", "crush")
@@ -117,7 +117,7 @@ def bond_response(u_i, u_j, rest_offset, q_i, q_j, v_i, v_j, w_i, w_j, attach_i,
     shear = gap - stretch * axis
     k_n, k_s, k_b, k_t = stiffness[0], stiffness[1], stiffness[2], stiffness[3]
 
-    rotation = quat_rotate(q_i, quat_to_rotvec(quat_mul(quat_conj(q_i), q_j)))
+    rotation = quat_to_rotvec(quat_mul(q_j, quat_conj(q_i)))  # log(R_j R_i^T), world frame
     twist = rotation.dot(axis)
     bend = rotation - twist * axis
     moment = k_b * bend + k_t * twist * axis  # dU/dtheta
