@@ -10,6 +10,8 @@ import os
 import sys
 import time
 
+os.environ.setdefault("TI_LOG_LEVEL", "error")  # before taichi is imported: no banner on stdout
+
 from scenes import DEFAULT_SCENE, SCENES, get_scene
 from ti_render.output import FrameWriter, OutputError, check_image_path, check_writable
 from ti_sim.config import ConfigError, replace
@@ -35,6 +37,7 @@ def note(message: str) -> None:
 
 class Parser(argparse.ArgumentParser):
     def error(self, message):
+        # argparse says "argument --frames: must be ..."; keep it one sentence
         fail(message[:1].upper() + message[1:].rstrip(".") + f" (see `python {self.prog} --help`).")
 
 
@@ -48,32 +51,30 @@ def parse_res(text: str):
     return w, h
 
 
-def positive_int(name):
-    def parse(text):
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a positive integer, got {text!r}") from None
-        if value <= 0:
-            raise argparse.ArgumentTypeError(f"{name} must be a positive integer, got {text!r}")
-        return value
-    return parse
+def positive_int(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
+    return value
 
 
 def non_negative_int(text):
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"--seed must be a non-negative integer, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text!r}") from None
     if value < 0:
-        raise argparse.ArgumentTypeError(f"--seed must be a non-negative integer, got {text!r}")
+        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text!r}")
     return value
 
 
 def init_taichi(arch: str, seed: int = 0) -> str:
     """ti.init on the requested backend; `gpu` takes CUDA, then Vulkan, then says it uses the CPU."""
     import taichi as ti
-    options = dict(random_seed=seed, log_level=ti.ERROR, offline_cache=True)
+    options = dict(random_seed=seed, offline_cache=True)
     candidates = {"cpu": ["cpu"], "vulkan": ["vulkan"], "cuda": ["cuda"], "gpu": ["cuda", "vulkan"]}[arch]
     for name in candidates:
         if name == "cpu":
@@ -149,8 +150,8 @@ def check_stats_path(path):
 def cmd_render(args):
     scene = scene_named(args.scene, args.dt)
     res = parse_res(args.res)
-    check_writable(args.out)
     check_stats_path(args.stats)
+    check_writable(args.out)
     arch = init_taichi(args.arch, args.seed)
     return render_video(scene, res, args.frames, args.fps, args.out, args.stats, args.seed, arch)
 
@@ -214,15 +215,15 @@ def build_parser():
 
     run = sub.add_parser("run", help="interactive window")
     common(run)
-    run.add_argument("--frames", type=positive_int("--frames"), default=None,
+    run.add_argument("--frames", type=positive_int, default=None,
                      help="quit after this many frames (default: run until closed)")
     run.add_argument("--screenshot", default=None, help="save the last frame to this PNG on exit")
     run.add_argument("--headless", action="store_true", help="GGUI without showing a window")
 
     render = sub.add_parser("render", help="offscreen video: .mp4, .gif or a folder of PNGs")
     common(render)
-    render.add_argument("--frames", type=positive_int("--frames"), required=True)
-    render.add_argument("--fps", type=positive_int("--fps"), default=30)
+    render.add_argument("--frames", type=positive_int, required=True)
+    render.add_argument("--fps", type=positive_int, default=30)
     render.add_argument("--out", required=True, help="output .mp4, .gif, or folder for PNG frames")
     render.add_argument("--stats", default=None, help="write per-frame figures as JSON here")
 
@@ -232,7 +233,7 @@ def build_parser():
     bench.add_argument("suite", choices=("sim",), help="which benchmark")
     bench.add_argument("--arch", default="cpu", choices=ARCHS)
     bench.add_argument("--sizes", default="1000,4000,16000,64000", help="element counts")
-    bench.add_argument("--repeats", type=positive_int("--repeats"), default=5)
+    bench.add_argument("--repeats", type=positive_int, default=5)
     return parser
 
 

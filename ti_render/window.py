@@ -63,7 +63,7 @@ class WindowApp:
             if w.is_pressed(ti.ui.RMB):
                 self.shot.camera.orbit(-ORBIT_SPEED * du, -ORBIT_SPEED * dv * self.res[1] / self.res[0])
             else:
-                distance = self.shot.camera.distance()
+                distance = self.shot.camera.distance
                 self.shot.camera.pan(-du * distance, -dv * distance)
         self.drag_from = cursor if dragging else None
 

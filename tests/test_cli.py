@@ -1,0 +1,336 @@
+"""End-to-end tests of the command line: `python main.py ...` in a subprocess.
+
+Every run uses the CPU backend unless it tests backend selection, small images (160x90) and
+few frames. Packings and settled states come from the repository's default cache (.cache),
+so only the first run on a fresh checkout pays for building them.
+"""
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+import time
+
+import imageio.v2 as imageio
+import numpy as np
+import pytest
+
+from scenes import SCENES
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+MAIN = os.path.join(ROOT, "main.py")
+RES = (160, 90)
+RES_ARG = f"{RES[0]}x{RES[1]}"
+MODES = ("tension", "shear", "bending", "twist", "crush")
+STAGES = ("sim", "dust", "raster", "volume", "composite")
+FRAME_KEYS = ("frame", "t", "substeps", "elements_alive", "bonds_intact", "bonds_broken",
+              "kinetic_energy", "elastic_energy", "ms")
+
+
+def run_main(*args, cwd=ROOT, env=None, timeout=300):
+    """Run main.py with this interpreter; returns the CompletedProcess (text mode)."""
+    environment = dict(os.environ if env is None else env)
+    environment.setdefault("PYTHONUNBUFFERED", "1")
+    return subprocess.run([sys.executable, MAIN, *map(str, args)], cwd=cwd, env=environment,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def stderr_lines(done):
+    """Non-empty stderr lines, without Taichi's banner lines."""
+    return [line for line in done.stderr.splitlines()
+            if line.strip() and not line.startswith("[Taichi]")]
+
+
+def describe(done):
+    return f"exit {done.returncode}\n--- stdout\n{done.stdout[-2000:]}\n--- stderr\n{done.stderr[-3000:]}"
+
+
+def read_video(path):
+    """All frames of an mp4 or gif as uint8 arrays."""
+    with imageio.get_reader(str(path)) as reader:
+        return [np.asarray(frame) for frame in reader]
+
+
+def assert_image_size(frame, res=RES, what="frame"):
+    assert frame.shape[:2] == (res[1], res[0]), \
+        f"{what} is {frame.shape[1]}x{frame.shape[0]}, expected {res[0]}x{res[1]}"
+
+
+def assert_not_blank(frame, what="frame"):
+    rgb = np.asarray(frame)[..., :3].astype(np.float64)
+    assert rgb.std() > 2.0, f"{what} is (nearly) one flat colour: std {rgb.std():.2f}"
+
+
+# ---------------------------------------------------------------------------- scenes
+def test_scenes_lists_every_scene():
+    done = run_main("scenes", timeout=60)
+    assert done.returncode == 0, describe(done)
+    lines = [line for line in done.stdout.splitlines() if line.strip() and not line.startswith("[Taichi]")]
+    assert len(lines) == len(SCENES), f"expected one line per scene ({len(SCENES)}), got:\n{done.stdout}"
+    for name, scene in SCENES.items():
+        matching = [line for line in lines if name in line.split()]
+        assert len(matching) == 1, f"scene {name!r} should be on exactly one line:\n{done.stdout}"
+        assert scene.summary in matching[0], f"line for {name!r} lacks its summary: {matching[0]!r}"
+
+
+# ---------------------------------------------------------------------------- render, per scene
+@pytest.fixture(scope="module", params=list(SCENES))
+def rendered(request, tmp_path_factory):
+    """One 3-frame headless render with --stats per scene, shared by the tests below."""
+    name = request.param
+    folder = tmp_path_factory.mktemp(f"render_{name}")
+    out, stats = folder / f"{name}.mp4", folder / f"{name}.json"
+    started = time.perf_counter()
+    done = run_main("render", "--scene", name, "--frames", 3, "--res", RES_ARG,
+                    "--out", out, "--stats", stats)
+    elapsed = time.perf_counter() - started
+    assert done.returncode == 0, describe(done)
+    return {"name": name, "out": out, "stats": stats, "done": done, "seconds": elapsed}
+
+
+def test_render_writes_mp4(rendered):
+    out = rendered["out"]
+    assert out.is_file() and out.stat().st_size > 0, f"{out} missing or empty"
+    frames = read_video(out)
+    assert len(frames) == 3, f"{out} holds {len(frames)} frames, expected 3"
+    for k, frame in enumerate(frames):
+        assert_image_size(frame, what=f"{out.name} frame {k}")
+    assert_not_blank(frames[-1], f"{out.name} last frame")
+
+
+def is_number(value):
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def test_render_stats_follow_the_contract(rendered):
+    doc = json.loads(rendered["stats"].read_text())
+    for key in ("scene", "arch", "seed", "res", "fps", "config", "frames"):
+        assert key in doc, f"stats lack top-level key {key!r}: {sorted(doc)}"
+    assert doc["scene"] == rendered["name"]
+    assert doc["arch"] == "cpu"
+    assert doc["seed"] == 0
+    assert doc["res"] == list(RES)
+    assert doc["fps"] == 30
+    config = doc["config"]
+    assert isinstance(config, dict) and config, "config must be the resolved configuration"
+    for key in ("elements", "bonds"):
+        assert isinstance(config.get(key), int) and config[key] > 0, f"config[{key!r}] = {config.get(key)!r}"
+
+    frames = doc["frames"]
+    assert len(frames) == 3, f"{len(frames)} frame records for 3 frames"
+    for k, rec in enumerate(frames):
+        for key in FRAME_KEYS:
+            assert key in rec, f"frame {k} lacks {key!r}: {sorted(rec)}"
+        assert rec["frame"] == k
+        assert isinstance(rec["substeps"], int) and rec["substeps"] >= 1, rec["substeps"]
+        assert set(rec["bonds_broken"]) == set(MODES), f"bonds_broken modes {sorted(rec['bonds_broken'])}"
+        assert all(isinstance(v, int) and v >= 0 for v in rec["bonds_broken"].values()), rec["bonds_broken"]
+        assert set(STAGES) <= set(rec["ms"]), f"ms lacks stages: {sorted(rec['ms'])}"
+        assert all(is_number(v) and v >= 0 for v in rec["ms"].values()), rec["ms"]
+        for key in ("t", "kinetic_energy", "elastic_energy"):
+            assert is_number(rec[key]), f"frame {k} {key} = {rec[key]!r} is not a finite JSON number"
+        assert rec["kinetic_energy"] >= 0 and rec["elastic_energy"] >= 0, rec
+        # t is the simulated time at the end of the frame
+        assert abs(rec["t"] - (k + 1) / doc["fps"]) < 1e-9, f"frame {k}: t = {rec['t']!r}, expected {(k + 1) / 30}"
+        assert 0 < rec["elements_alive"] <= config["elements"]
+        broken = sum(rec["bonds_broken"].values())
+        assert rec["bonds_intact"] + broken == config["bonds"], \
+            f"frame {k}: {rec['bonds_intact']} intact + {broken} broken != {config['bonds']} bonds"
+    # breaks only accumulate
+    for before, after in zip(frames, frames[1:]):
+        for mode in MODES:
+            assert after["bonds_broken"][mode] >= before["bonds_broken"][mode]
+    # the sim stage really ran and was timed
+    assert all(rec["ms"]["sim"] > 0 for rec in frames), [rec["ms"] for rec in frames]
+
+
+# ---------------------------------------------------------------------------- other outputs
+def test_render_gif(tmp_path):
+    out = tmp_path / "clip.gif"
+    done = run_main("render", "--scene", "drop", "--frames", 2, "--res", RES_ARG, "--out", out)
+    assert done.returncode == 0, describe(done)
+    frames = read_video(out)
+    assert len(frames) == 2, f"gif holds {len(frames)} frames, expected 2"
+    for k, frame in enumerate(frames):
+        assert_image_size(frame, what=f"gif frame {k}")
+    assert_not_blank(frames[0], "gif frame 0")
+
+
+def test_render_png_folder(tmp_path):
+    folder = tmp_path / "frames"
+    done = run_main("render", "--scene", "wall", "--frames", 2, "--res", RES_ARG, "--out", f"{folder}/")
+    assert done.returncode == 0, describe(done)
+    names = sorted(os.listdir(folder))
+    assert len(names) == 2 and all(n.endswith(".png") for n in names), f"folder holds {names}"
+    for n in names:
+        image = imageio.imread(folder / n)
+        assert_image_size(image, what=n)
+        assert_not_blank(image, n)
+
+
+# ---------------------------------------------------------------------------- window (GGUI)
+def test_run_headless_screenshot(tmp_path):
+    shot = tmp_path / "shot.png"
+    done = run_main("run", "--headless", "--frames", 2, "--screenshot", shot, "--res", RES_ARG, cwd=tmp_path)
+    assert done.returncode == 0, describe(done)
+    assert shot.is_file(), f"no screenshot written\n{describe(done)}"
+    image = imageio.imread(shot)
+    assert_image_size(image, what="headless screenshot")
+    assert_not_blank(image, "headless screenshot")
+    assert not (tmp_path / "out").exists(), "headless run fell back to writing a video"
+
+
+def free_display():
+    for n in range(90, 200):
+        if not os.path.exists(f"/tmp/.X11-unix/X{n}") and not os.path.exists(f"/tmp/.X{n}-lock"):
+            return n
+    pytest.skip("no free X display number")
+
+
+@pytest.fixture(scope="module")
+def xvfb():
+    """A private Xvfb server; yields its DISPLAY string."""
+    if shutil.which("Xvfb") is None:
+        pytest.skip("Xvfb is not installed")
+    n = free_display()
+    proc = subprocess.Popen(["Xvfb", f":{n}", "-screen", "0", "640x480x24", "-nolisten", "tcp"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    socket = f"/tmp/.X11-unix/X{n}"
+    deadline = time.monotonic() + 10
+    while not os.path.exists(socket):
+        if proc.poll() is not None or time.monotonic() > deadline:
+            proc.kill()
+            pytest.skip(f"Xvfb :{n} did not start")
+        time.sleep(0.05)
+    yield f":{n}"
+    proc.terminate()
+    try:
+        proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+
+
+def test_run_window_under_xvfb(xvfb, tmp_path):
+    shot = tmp_path / "window.png"
+    env = dict(os.environ, DISPLAY=xvfb)
+    env.pop("WAYLAND_DISPLAY", None)
+    done = run_main("run", "--frames", 2, "--screenshot", shot, "--res", RES_ARG, cwd=tmp_path, env=env)
+    assert done.returncode == 0, describe(done)
+    assert not (tmp_path / "out").exists(), f"the window did not open, it fell back to a video\n{describe(done)}"
+    assert shot.is_file(), f"no screenshot written\n{describe(done)}"
+    image = imageio.imread(shot)
+    assert_image_size(image, what="window screenshot")
+    assert_not_blank(image, "window screenshot")
+
+
+def test_run_without_display_renders_video(tmp_path):
+    env = dict(os.environ)
+    env.pop("DISPLAY", None)
+    env.pop("WAYLAND_DISPLAY", None)
+    done = run_main("run", "--frames", 2, "--res", RES_ARG, cwd=tmp_path, env=env)
+    assert done.returncode == 0, describe(done)
+    said = [line for line in stderr_lines(done) if "display" in line.lower()]
+    assert len(said) == 1, f"expected one line saying there is no display, got {said}\n{describe(done)}"
+    assert "no display" in said[0].lower(), said[0]
+    out = tmp_path / "out" / "wall.mp4"
+    assert out.is_file(), f"{out} not written\n{describe(done)}"
+    frames = read_video(out)
+    assert len(frames) == 2, f"{out} holds {len(frames)} frames, expected 2"
+    assert_image_size(frames[0], what="fallback video frame")
+
+
+# ---------------------------------------------------------------------------- backends
+def test_arch_gpu_runs_on_vulkan_or_says_cpu(tmp_path):
+    from tests.conftest import vulkan_available
+    out, stats = tmp_path / "gpu.mp4", tmp_path / "gpu.json"
+    done = run_main("render", "--arch", "gpu", "--frames", 1, "--res", RES_ARG, "--out", out,
+                    "--stats", stats, timeout=400)
+    assert done.returncode == 0, describe(done)
+    arch = json.loads(stats.read_text())["arch"]
+    fallback = [line for line in stderr_lines(done) if "cpu" in line.lower() and "gpu" in line.lower()]
+    if arch == "cpu":
+        assert len(fallback) == 1, f"--arch gpu ran on the CPU without saying so once\n{describe(done)}"
+        assert not vulkan_available(), "Vulkan works here, yet --arch gpu fell back to the CPU"
+    else:
+        assert arch in ("vulkan", "cuda"), f"--arch gpu reported arch {arch!r}"
+        assert not fallback, f"ran on {arch} but printed a CPU fallback note: {fallback}"
+    assert len(read_video(out)) == 1
+
+
+# ---------------------------------------------------------------------------- bad input
+def _bad_inputs():
+    out = "{tmp}/x.mp4"
+    return [
+        pytest.param(["render", "--scene", "no_such_scene", "--frames", "1", "--out", out], id="unknown-scene"),
+        pytest.param(["run", "--scene", "no_such_scene", "--frames", "1"], id="run-unknown-scene"),
+        pytest.param(["render", "--res", "0x10", "--frames", "1", "--out", out], id="res-0x10"),
+        pytest.param(["render", "--res", "abc", "--frames", "1", "--out", out], id="res-abc"),
+        pytest.param(["run", "--res", "abc", "--frames", "1"], id="run-res-abc"),
+        pytest.param(["render", "--frames", "1", "--out", "/proc/forbidden/x.mp4"], id="out-under-proc"),
+        pytest.param(["render", "--frames", "1", "--out", "{tmp}/a_file/x.mp4"], id="out-under-a-file"),
+        pytest.param(["render", "--frames", "1", "--out", "{tmp}/readonly/x.mp4"], id="out-read-only-dir"),
+        pytest.param(["render", "--frames", "1", "--out", "{tmp}/a_dir.mp4"], id="out-is-a-folder"),
+        pytest.param(["render", "--frames", "1", "--out", "{tmp}/x.avi"], id="out-avi"),
+        pytest.param(["render", "--frames", "1", "--out", out, "--stats", "{tmp}/missing/dir/s.json"],
+                     id="stats-folder-missing"),
+        pytest.param(["run", "--headless", "--frames", "1", "--screenshot", "{tmp}/x.bmp"], id="screenshot-bmp"),
+        pytest.param(["render", "--frames", "0", "--out", out], id="frames-0"),
+        pytest.param(["render", "--frames", "-3", "--out", out], id="frames-neg"),
+        pytest.param(["run", "--frames", "0"], id="run-frames-0"),
+        pytest.param(["render", "--frames", "1", "--fps", "0", "--out", out], id="fps-0"),
+        pytest.param(["render", "--frames", "1"], id="render-without-out"),
+        pytest.param(["render", "--arch", "cuda", "--frames", "1", "--res", RES_ARG, "--out", out], id="arch-cuda"),
+        pytest.param(["render", "--arch", "metal", "--frames", "1", "--out", out], id="arch-unknown"),
+        pytest.param(["render", "--seed", "-1", "--frames", "1", "--out", out], id="seed-neg"),
+        pytest.param(["render", "--dt", "-1e-4", "--frames", "1", "--out", out], id="dt-neg"),
+        pytest.param(["render", "--dt", "abc", "--frames", "1", "--out", out], id="dt-abc"),
+        pytest.param(["render", "--dt", "1", "--frames", "1", "--res", RES_ARG, "--out", out],
+                     id="dt-above-stable-limit"),
+        pytest.param(["no_such_command"], id="unknown-command"),
+    ]
+
+
+@pytest.mark.parametrize("args", _bad_inputs())
+def test_bad_input_is_one_sentence_and_exit_2(args, tmp_path, request):
+    (tmp_path / "a_file").write_text("not a folder")
+    (tmp_path / "a_dir.mp4").mkdir()
+    readonly = tmp_path / "readonly"
+    readonly.mkdir()
+    readonly.chmod(0o555)
+    if request.node.callspec.id == "out-read-only-dir" and os.access(readonly, os.W_OK):
+        pytest.skip("running as a user who may write into read-only folders (root)")
+    if "cuda" in args and shutil.which("nvidia-smi") is not None:
+        pytest.skip("this machine may have CUDA")
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in args]
+    try:
+        done = run_main(*argv, cwd=tmp_path, timeout=120)
+    finally:
+        readonly.chmod(0o755)
+    lines = stderr_lines(done)
+    assert done.returncode == 2, describe(done)
+    assert "Traceback" not in done.stderr and "Traceback" not in done.stdout, describe(done)
+    assert len(lines) == 1, f"stderr should be exactly one line, got {len(lines)}\n{describe(done)}"
+    assert lines[0].startswith("error: ") and len(lines[0]) > len("error: ") + 10, lines[0]
+    assert not (tmp_path / "x.mp4").exists() and not (tmp_path / "x.avi").exists(), "an output was written"
+
+
+def test_non_watertight_mesh_is_a_config_error():
+    import trimesh
+
+    from scenes.base import Scene
+    from ti_sim.build import build_packing
+    from ti_sim.config import ConfigError
+
+    def open_box():
+        box = trimesh.creation.box(extents=(1.0, 0.5, 0.5))
+        box.apply_translation((0.0, 0.5, 0.0))
+        return trimesh.Trimesh(vertices=box.vertices, faces=box.faces[:-2], process=False)
+
+    scene = Scene(name="open_box", summary="a box missing one side", mesh=open_box, spacing=0.1)
+    with pytest.raises(ConfigError) as caught:
+        build_packing(scene)
+    message = str(caught.value)
+    assert "watertight" in message, message
+    assert "open_box" in message, f"the error does not name the scene: {message}"
+    assert "\n" not in message, f"not one sentence: {message!r}"
