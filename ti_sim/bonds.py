@@ -84,18 +84,21 @@ def stability_omega(packing, bonds, mass, inertia, contact_stiffness):
 
 
 @ti.func
-def _inverse_jacobian_coefficient(angle):
-    """c(theta) in J_l^-1(theta) = I - [theta]x / 2 + c [theta]x^2 (SO(3) log-map derivative)."""
-    c = 1.0 / 12.0 + angle * angle / 720.0
-    if angle > 1e-2:
-        c = 1.0 / (angle * angle) - (1.0 + ti.cos(angle)) / (2.0 * angle * ti.sin(angle))
+def _inverse_jacobian_coefficient(angle_sqr):
+    """c(theta) in J_l^-1(theta) = I - [theta]x / 2 + c [theta]x^2 (SO(3) log-map derivative);
+    its series below 0.2 rad is exact to float32 and spares a sin and a cos."""
+    c = 1.0 / 12.0 + angle_sqr / 720.0 + angle_sqr * angle_sqr / 30240.0
+    if angle_sqr > 0.04:
+        angle = ti.sqrt(angle_sqr)
+        c = 1.0 / angle_sqr - (1.0 + ti.cos(angle)) / (2.0 * angle * ti.sin(angle))
     return c
 
 
 @ti.func
 def bond_response(u_i, u_j, rest_offset, q_i, q_j, v_i, v_j, w_i, w_j, attach_i, attach_j,
                   rest_length, stiffness, damping):
-    """Pore-spring force on i, torques on i and j, elastic energy and the four break measures.
+    """Pore-spring force on i, torques on i and j, elastic energy and the squares of the four
+    break measures (tensile strain, shear strain, bending angle, twist angle).
 
     Seed eq. F^p_KI = -k^p dx_KI, generalised: dx is the gap g between the two attachment
     points (both at the face centroid at rest), split along the current bond axis n into
@@ -125,8 +128,7 @@ def bond_response(u_i, u_j, rest_offset, q_i, q_j, v_i, v_j, w_i, w_j, attach_i,
     spring = k_n * stretch * axis + k_s * shear  # dU/dgap
     # dU/dn through the axis: (k_n - k_s) s h + (k_t - k_b) theta_t theta_b, over the length
     axis_term = ((k_n - k_s) * stretch * shear + (k_t - k_b) * twist * bend) / length
-    angle = rotation.norm()
-    c = _inverse_jacobian_coefficient(angle)
+    c = _inverse_jacobian_coefficient(rotation.norm_sqr())
     half_turn = 0.5 * rotation.cross(moment)
     second = c * rotation.cross(rotation.cross(moment))
     force = spring + axis_term
@@ -145,6 +147,8 @@ def bond_response(u_i, u_j, rest_offset, q_i, q_j, v_i, v_j, w_i, w_j, attach_i,
 
     energy = 0.5 * (k_n * stretch * stretch + k_s * shear.norm_sqr()
                     + k_b * bend.norm_sqr() + k_t * twist * twist)
-    measures = ti.Vector([ti.max(stretch, 0.0) / rest_length, shear.norm() / rest_length,
-                          bend.norm(), ti.abs(twist)])
-    return force, torque_i, torque_j, energy, measures
+    # squared, so no square roots: compared with the squared limits
+    tension = ti.max(stretch, 0.0) / rest_length
+    measures_sqr = ti.Vector([tension * tension, shear.norm_sqr() / (rest_length * rest_length),
+                              bend.norm_sqr(), twist * twist])
+    return force, torque_i, torque_j, energy, measures_sqr

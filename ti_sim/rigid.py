@@ -50,8 +50,12 @@ def quat_to_rotvec(q):
     if w < 0.0:
         w = -w
         u = -u
-    s = u.norm()
-    scale = 2.0 / ti.max(w, 1e-12)  # small-angle limit of 2 atan2(s, w) / s
-    if s > 1e-6:
+    s2 = u.norm_sqr()
+    # 2 atan2(s, w) / s; below s = 0.05 (0.1 rad, every intact bond) its series is exact to
+    # float32 and avoids atan2, the dearest call of the bond stage
+    x = s2 / (w * w)
+    scale = (2.0 / w) * (1.0 - x / 3.0 + x * x / 5.0)
+    if s2 > 2.5e-3:
+        s = ti.sqrt(s2)
         scale = 2.0 * ti.atan2(s, w) / s
     return u * scale

@@ -385,11 +385,12 @@ class World:
             force, torque_i, torque_j, energy = vec3(0.0), vec3(0.0), vec3(0.0), 0.0
             if self.bond_state[b] == bondlib.INTACT:
                 i, j = self.bond_pair[b][0], self.bond_pair[b][1]
-                force, torque_i, torque_j, energy, measures = bondlib.bond_response(
+                force, torque_i, torque_j, energy, measures_sqr = bondlib.bond_response(
                     self.u[i], self.u[j], self.rest_offset[b], self.q[i], self.q[j], self.v[i], self.v[j],
                     self.w[i], self.w[j], self.attach_i[b], self.attach_j[b],
                     self.rest_length[b], self.stiffness[b], self.damping[b])
-                ratio = measures / self.limit[b]
+                limit = self.limit[b]
+                ratio = measures_sqr / (limit * limit)  # squared ratios: same order, same test
                 mode = 0
                 worst = 1.0
                 for k in ti.static(range(4)):
