@@ -149,3 +149,81 @@ def replace(cfg, **changes):
     if unknown:
         raise ConfigError(f"unknown {type(cfg).__name__} field {unknown[0]!r}; known: {', '.join(sorted(names))}.")
     return dataclasses.replace(cfg, **changes)
+
+
+@dataclass(frozen=True)
+class CrushConfig:
+    """Crushing of elements by stored strain energy into debris and dust (the seed's second
+    scale). Off when `enabled` is False: no debris pool, no crush stage."""
+
+    enabled: bool = False
+    surface_energy: float = 50.0
+    """Rittinger's constant as an effective specific surface energy gamma, J/m^2: crushing
+    with energy E creates E / gamma of new surface."""
+    distribution_modulus: float = 0.8
+    """Gaudin-Schuhmann modulus m of the cumulative mass fraction P(x) = (x / x_max)^m, > 0."""
+    finest_size: float = 1.0e-5
+    """Smallest particle the surface balance counts, m (the lower end of the GS law)."""
+    dust_size: float = 0.01
+    """Pieces smaller than this, m, become dust instead of debris particles."""
+    debris_capacity: int = 200_000
+    """Debris pool size; pieces that do not fit are merged into the dust (and counted)."""
+    debris_drag: float = 2.0
+    """Rate at which debris velocity relaxes toward the air (dust grid) velocity, 1/s."""
+    sleep_speed: float = 0.05
+    """Debris slower than this while resting on the ground falls asleep, m/s."""
+
+    def __post_init__(self):
+        owner = "crush"
+        for name in ("surface_energy", "distribution_modulus", "finest_size", "dust_size"):
+            _positive(owner, name, getattr(self, name))
+        _in_range(owner, "debris_drag", self.debris_drag, 0.0, 1e4)
+        _in_range(owner, "sleep_speed", self.sleep_speed, 0.0, 100.0)
+        if self.finest_size >= self.dust_size:
+            raise ConfigError(f"crush.finest_size ({self.finest_size} m) must be smaller than "
+                              f"crush.dust_size ({self.dust_size} m).")
+        if not (isinstance(self.debris_capacity, int) and self.debris_capacity >= 1):
+            raise ConfigError(f"crush.debris_capacity must be a positive integer, got {self.debris_capacity!r}.")
+
+
+@dataclass(frozen=True)
+class DustConfig:
+    """The dust grid fluid (the seed's third scale). Off when `enabled` is False: no grid is
+    allocated and no dust stage is compiled."""
+
+    enabled: bool = False
+    resolution: int = 64
+    """Cells along the longest side of the dust domain (cubic cells)."""
+    padding: float = 1.5
+    """Margin around the object's bounds, m, on each side (the ground is the bottom)."""
+    height: float = 4.0
+    """Height of the domain above the ground, m, at least."""
+    pressure_iterations: int = 40
+    """Iterations of the pressure solver per frame."""
+    pressure_solver: str = "rbgs"
+    """'jacobi' or 'rbgs' (red-black Gauss-Seidel)."""
+    buoyancy: float = 0.5
+    """Upward acceleration per unit dust density over the ambient, m/s^2 per (kg/m^3); dust is
+    heavier than air, so this is usually small or negative; warm dust rises."""
+    vorticity: float = 2.0
+    """Vorticity confinement strength epsilon (dimensionless, in cell units)."""
+    dissipation: float = 0.05
+    """Dust density lost per second as a fraction (settling out of the air), 1/s."""
+    velocity_damping: float = 0.1
+    """Air velocity lost per second as a fraction, 1/s."""
+    dust_per_joule: float = 2.0e-5
+    """Dust mass released per joule of bond energy released when a bond breaks, kg/J."""
+
+    def __post_init__(self):
+        owner = "dust"
+        if not (isinstance(self.resolution, int) and 8 <= self.resolution <= 512):
+            raise ConfigError(f"dust.resolution must be an integer in [8, 512], got {self.resolution!r}.")
+        if not (isinstance(self.pressure_iterations, int) and self.pressure_iterations >= 1):
+            raise ConfigError(f"dust.pressure_iterations must be a positive integer, got {self.pressure_iterations!r}.")
+        if self.pressure_solver not in ("jacobi", "rbgs"):
+            raise ConfigError(f"dust.pressure_solver must be 'jacobi' or 'rbgs', got {self.pressure_solver!r}.")
+        for name in ("padding", "height"):
+            _positive(owner, name, getattr(self, name))
+        for name in ("vorticity", "dissipation", "velocity_damping", "dust_per_joule"):
+            _in_range(owner, name, getattr(self, name), 0.0, 1e6)
+        _in_range(owner, "buoyancy", self.buoyancy, -1e6, 1e6)
