@@ -158,7 +158,7 @@ def worker_scaling(size: int, arch: str, repeats: int, substeps: int) -> dict:
         cpu = time.process_time()
         start = time.perf_counter()
         for _ in range(count):
-            step(dt, t)
+            step(dt, t, 0.0)
             t += dt
         ti.sync()
         elapsed = time.perf_counter() - start

@@ -17,7 +17,7 @@ FREE_SPACE = SolverConfig(gravity=(0.0, 0.0, 0.0), ground=False)
 def run(world, steps, dt=None):
     dt = world.dt_max if dt is None else dt
     for _ in range(steps):
-        world.substep(dt, world.time)
+        world.substep(dt, world.time, 0.0)
         world.time += dt
 
 

@@ -13,7 +13,9 @@ import numpy as np
 import taichi as ti
 
 from . import bonds as bondlib
-from .config import ConfigError, MaterialConfig, Projectile, SolverConfig
+from . import crushing
+from . import debris as debrislib
+from .config import ConfigError, CrushConfig, MaterialConfig, Projectile, SolverConfig
 from .contacts import CONTACT_STIFFNESS_FACTOR, contact_force, contact_stiffness, damping_coefficient, effective_radius
 from .rigid import quat_from_rotvec, quat_mul, vec3, vec4
 
@@ -21,12 +23,20 @@ NEIGHBOR_SKIN = 0.25
 """Verlet skin as a fraction of the mean element radius: larger means fewer rebuilds but more
 candidates per element."""
 
+MAX_PIECES_PER_ELEMENT = 4096
+"""Debris pieces one crushed element may spawn; the rest of its mass goes to dust."""
+
 GROUND_RADIUS = 1.0e6
 """Radius standing in for the rigid ground in r_eff = 2 r_i r_j / (r_i + r_j) (-> 2 r_i)."""
 
 STAGES = ("grid_decide", "grid_clear", "grid_insert", "grid_sort", "neighbor_lists", "bonds",
-          "element_forces", "projectile_forces", "integrate")
-"""Top-level loops of one substep, in order; the megakernel runs them in one launch."""
+          "element_forces", "projectile_forces", "integrate", "crush", "debris")
+"""Top-level loops of one substep, in order; the megakernel runs them in one launch (crush and
+debris are compiled in only when the scene crushes)."""
+
+DEBRIS_EVERY = 8
+"""Debris moves every this many substeps (with that many times dt): points need no elastic
+stability limit, only to move less than an element radius per step."""
 
 
 @dataclass(frozen=True)
@@ -40,6 +50,14 @@ class FrameStats:
     elastic_energy: float
     gravity_energy: float
     grid_overflow: int
+    elements_crushed: int = 0
+    debris_alive: int = 0
+    debris_overflow: int = 0
+    mass_elements: float = 0.0
+    """kg in live elements"""
+    mass_debris: float = 0.0
+    mass_dust: float = 0.0
+    """kg turned into dust by crushing (and pool overflow)"""
 
 
 @ti.data_oriented
@@ -51,8 +69,13 @@ class World:
     is zero); strength_scale: (B,) per-bond multiplier p of the break limits (1 = none)."""
 
     def __init__(self, packing, material: MaterialConfig, solver: SolverConfig,
-                 kinematic=None, strength_scale=None):
+                 kinematic=None, strength_scale=None, crush: CrushConfig | None = None,
+                 dust=None, seed: int = 0):
         self.material, self.solver = material, solver
+        self.crush = crush if crush is not None and crush.enabled else None
+        self.dust = dust  # a DustGrid, or None: no dust stage is compiled
+        self.crushing, self.has_dust = self.crush is not None, dust is not None  # ti.static flags
+        self.seed = seed
         n = packing.positions.shape[0]
         mass, inertia = bondlib.element_mass_properties(packing.volumes, material.density)
         kin = np.zeros(n, bool) if kinematic is None else np.asarray(kinematic, bool)
@@ -72,10 +95,14 @@ class World:
         self.skin = NEIGHBOR_SKIN * float(packing.radii.mean())
         self.cell_size = 2.0 * self.max_radius
         self._allocate(n, max(self.n_bonds, 1), solver)
+        if self.crush is not None:
+            c = self.crush
+            self.volume.from_numpy(packing.volumes.astype(np.float32))
+            self.element_size.from_numpy(np.cbrt(packing.volumes).astype(np.float32))
+            self.crush_threshold.from_numpy(crushing.crush_energy(
+                packing.volumes, c.distribution_modulus, c.finest_size, c.surface_energy).astype(np.float32))
         self._upload(packing, mass, inertia, kin, consts)
         self.min_radius = r_min
-        self.time = 0.0
-        self.projectiles_used = 0
 
     # ------------------------------------------------------------------ fields
     def _allocate(self, n, nb, solver):
@@ -107,6 +134,16 @@ class World:
         self.w = ti.Vector.field(3, f32, n)
         self.force = ti.Vector.field(3, f32, n)
         self.torque = ti.Vector.field(3, f32, n)
+        self.alive = ti.field(i32, n)            # 0 once crushed: no contacts, no drawing
+        if self.crush is not None:
+            self.volume = ti.field(f32, n)          # m^3, clipped cell
+            self.element_size = ti.field(f32, n)    # m, cube root of the volume
+            self.crush_threshold = ti.field(f32, n)  # J, stored energy that crushes it
+            self.crush_pending = ti.field(i32, n)
+            self.crush_top_size = ti.field(f32, n)  # m, x_max of its product
+            self.crushed_count = ti.field(i32, ())
+            self.mass_to_dust = ti.field(f32, ())    # kg from crushed elements and overflow
+            self.debris = debrislib.DebrisPool(self.crush.debris_capacity)
         self.kinetic = ti.field(f32, n)          # J, at the substep's start time
         self.gravity_energy = ti.field(f32, n)   # J, -m g.x
         self.contact_energy = ti.field(f32, n)   # J, this element's share
@@ -156,7 +193,8 @@ class World:
         self.log_mode = ti.field(i32, cap)
         self.log_time = ti.field(f32, cap)
         self.log_position = ti.Vector.field(3, f32, cap)
-        self.totals = ti.field(f32, 4)  # kinetic, bond energy, contact energy, gravity energy
+        self.totals = ti.field(f32, 6)  # kinetic, bond, contact, gravity energy; live, debris mass
+        self.alive_total = ti.field(i32, ())
         self.intact_total = ti.field(i32, ())
 
     def _upload(self, packing, mass, inertia, kin, consts):
@@ -185,7 +223,7 @@ class World:
                 getattr(self, name).from_numpy(consts[name])
         else:
             self.bond_offset.from_numpy(np.zeros(n + 1, np.int32))
-        self.initial = {"u": np.zeros((n, 3), np.float32), "v": np.zeros((n, 3), np.float32),
+        self.initial = {"alive": np.ones(n, np.int32), "u": np.zeros((n, 3), np.float32), "v": np.zeros((n, 3), np.float32),
                         "q": np.tile(np.array([1, 0, 0, 0], np.float32), (n, 1)),
                         "w": np.zeros((n, 3), np.float32)}
         self.set_parameters()
@@ -208,7 +246,10 @@ class World:
         for name, value in self.initial.items():
             getattr(self, name).from_numpy(value)
         self._reset_state()
+        if self.crush is not None:
+            self.debris.clear()
         self.time = 0.0
+        self.debris_clock = 0.0
         self.projectiles_used = 0
 
     @ti.kernel
@@ -230,6 +271,11 @@ class World:
         self.grid_overflow[None] = 0
         self.drift_exceeded[None] = 1
         self.rebuilds[None] = 0
+        if ti.static(self.crushing):
+            for i in self.crush_pending:
+                self.crush_pending[i] = 0
+            self.crushed_count[None] = 0
+            self.mass_to_dust[None] = 0.0
 
     def settle(self, duration: float, damping_rate: float) -> dict:
         """Let the object come to rest under gravity (bonds unbreakable, heavy damping) and make
@@ -291,15 +337,20 @@ class World:
         if max_substeps is not None:
             count = max(1, min(count, int(max_substeps)))
         step = self.substep if megakernel else self.substep_separate
-        for _ in range(count):
-            step(dt, self.time)
+        for k in range(count):
+            # debris moves with the time gathered since its last step (also at a frame's end)
+            self.debris_clock += dt
+            debris_dt = 0.0
+            if k % DEBRIS_EVERY == DEBRIS_EVERY - 1 or k == count - 1:
+                debris_dt, self.debris_clock = self.debris_clock, 0.0
+            step(dt, self.time, debris_dt)
             self.time += dt
         return count
 
-    def substep_separate(self, dt, t):
+    def substep_separate(self, dt, t, debris_dt=0.0):
         """The same stages as `substep`, one kernel launch each (benchmark baseline)."""
         for stage in self._stage_kernels:
-            stage(dt, t)
+            stage(dt, t, debris_dt)
 
     # ------------------------------------------------------------------ the substep
     @ti.func
@@ -316,7 +367,7 @@ class World:
         return h & (self.table_size - 1)
 
     @ti.func
-    def stage_grid_decide(self, dt: ti.f32, t: ti.f32):
+    def stage_grid_decide(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
         for _ in range(1):
             self.rebuild[None] = self.drift_exceeded[None]
             if self.rebuild[None]:
@@ -324,13 +375,13 @@ class World:
                 self.rebuilds[None] += 1
 
     @ti.func
-    def stage_grid_clear(self, dt: ti.f32, t: ti.f32):
+    def stage_grid_clear(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
         for h in self.cell_count:
             if self.rebuild[None]:
                 self.cell_count[h] = 0
 
     @ti.func
-    def stage_grid_insert(self, dt: ti.f32, t: ti.f32):
+    def stage_grid_insert(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
         for i in self.u:
             if self.rebuild[None]:
                 cell = self.cell_of(self.position(i))
@@ -344,7 +395,7 @@ class World:
                     ti.atomic_add(self.grid_overflow[None], 1)
 
     @ti.func
-    def stage_grid_sort(self, dt: ti.f32, t: ti.f32):
+    def stage_grid_sort(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
         # insertion order depends on threads; sorting each bucket makes force sums repeatable
         for h in self.cell_count:
             count = ti.min(self.cell_count[h], self.cell_capacity) if self.rebuild[None] else 0
@@ -357,20 +408,22 @@ class World:
                 self.cell_items[h, b + 1] = key
 
     @ti.func
-    def stage_neighbor_lists(self, dt: ti.f32, t: ti.f32):
+    def stage_neighbor_lists(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
         for i in self.u:
             if self.rebuild[None]:
                 xi, ri = self.position(i), self.radius[i]
                 reach = ri + self.max_radius + self.skin
                 lo, hi = self.cell_of(xi - reach), self.cell_of(xi + reach)
                 count = 0
+                if not self.alive[i]:
+                    hi = lo - 1  # an empty range
                 for cx, cy, cz in ti.ndrange((lo[0], hi[0] + 1), (lo[1], hi[1] + 1), (lo[2], hi[2] + 1)):
                     cell = ti.Vector([cx, cy, cz])
                     h = self.bucket_of(cell)
                     for s in range(ti.min(self.cell_count[h], self.cell_capacity)):
                         j = self.cell_items[h, s]
                         # the cell test skips elements of another cell hashed to this bucket
-                        if j != i and (self.position(j) - xi).norm() < ri + self.radius[j] + self.skin \
+                        if j != i and self.alive[j] and (self.position(j) - xi).norm() < ri + self.radius[j] + self.skin \
                                 and (self.grid_cell[j] == cell).all():
                             if count < self.neighbor_capacity:
                                 self.neighbors[i, count] = j
@@ -380,7 +433,7 @@ class World:
                 self.neighbor_count[i] = count
 
     @ti.func
-    def stage_bonds(self, dt: ti.f32, t: ti.f32):
+    def stage_bonds(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
         for b in range(self.n_bonds):
             force, torque_i, torque_j, energy = vec3(0.0), vec3(0.0), vec3(0.0), 0.0
             if self.bond_state[b] == bondlib.INTACT:
@@ -397,7 +450,13 @@ class World:
                     if ratio[k] > worst:
                         worst = ratio[k]
                         mode = k + 1
+                if not (self.alive[i] and self.alive[j]):
+                    mode = bondlib.CRUSH
                 if mode != 0:
+                    if ti.static(self.has_dust):
+                        if mode != bondlib.CRUSH:  # powder from the new crack faces
+                            self.dust.deposit(0.5 * (self.position(i) + self.position(j)),
+                                              self.dust.config.dust_per_joule * energy, 0.5 * (self.v[i] + self.v[j]))
                     self.bond_state[b] = mode
                     force, torque_i, torque_j, energy = vec3(0.0), vec3(0.0), vec3(0.0), 0.0
                     ti.atomic_add(self.broken_count[mode], 1)
@@ -455,26 +514,35 @@ class World:
         return force, torque, energy
 
     @ti.func
-    def stage_element_forces(self, dt: ti.f32, t: ti.f32):
+    def stage_element_forces(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
         for i in self.u:
             xi, ri = self.position(i), self.radius[i]
             force = self.mass[i] * self.gravity[None]
             torque = vec3(0.0)
+            stored = 0.0
             for k in range(self.bond_offset[i], self.bond_offset[i + 1]):
                 b = self.bond_slot[k]
+                stored += 0.5 * self.bond_energy[b]  # its share of each bond's strain energy
                 if self.bond_pair[b][0] == i:
                     force += self.bond_force[b]
                     torque += self.bond_torque_i[b]
                 else:
                     force -= self.bond_force[b]
                     torque += self.bond_torque_j[b]
+            if ti.static(self.crushing):
+                if self.alive[i] and not self.kinematic[i] and stored > self.crush_threshold[i]:
+                    c = self.crush
+                    self.crush_pending[i] = 1
+                    self.crush_top_size[i] = crushing.top_size_ti(
+                        stored, self.volume[i], self.element_size[i], c.distribution_modulus,
+                        c.finest_size, c.surface_energy)
             energy = 0.0
             for s in range(self.neighbor_count[i]):
                 j = self.neighbors[i, s]
                 delta = self.position(j) - xi
                 dist = delta.norm()
                 overlap = ri + self.radius[j] - dist
-                if overlap > 0.0 and dist > 1e-9 and not self.bonded_intact(i, j):
+                if overlap > 0.0 and dist > 1e-9 and self.alive[j] and not self.bonded_intact(i, j):
                     normal = delta / dist
                     k_cn = contact_stiffness(self.youngs_modulus[None], effective_radius(ri, self.radius[j]))
                     eta = damping_coefficient(k_cn, 1.0 / self.mass[i], 1.0 / self.mass[j], self.contact_zeta[None])
@@ -490,7 +558,7 @@ class World:
             torque += tq
             energy += e
             for p in range(self.n_projectiles):
-                if self.proj_active[p]:
+                if self.proj_active[p] and self.alive[i]:
                     f, tq, e = self.element_projectile_contact(i, p)
                     force += f
                     torque += tq
@@ -501,7 +569,7 @@ class World:
             self.contact_energy[i] = energy if not self.kinematic[i] else 0.0
 
     @ti.func
-    def stage_projectile_forces(self, dt: ti.f32, t: ti.f32):
+    def stage_projectile_forces(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
         for p in self.proj_x:
             force = vec3(0.0)
             if self.proj_active[p]:
@@ -515,7 +583,7 @@ class World:
                     h = self.bucket_of(cell)
                     for s in range(ti.min(self.cell_count[h], self.cell_capacity)):
                         i = self.cell_items[h, s]
-                        if (self.grid_cell[i] == cell).all():
+                        if (self.grid_cell[i] == cell).all() and self.alive[i]:
                             f, _, _ = self.element_projectile_contact(i, p)
                             force -= f
                 f, _, _ = self.ground_contact(self.proj_x[p], self.proj_v[p], vec3(0.0),
@@ -524,19 +592,21 @@ class World:
             self.proj_force[p] = force
 
     @ti.func
-    def stage_integrate(self, dt: ti.f32, t: ti.f32):
+    def stage_integrate(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
         # symplectic Euler: v(t+dt) from F(t), then x(t+dt) from v(t+dt); q by the exp map
         for i in self.u:
             v_old, w_old = self.v[i], self.w[i]
+            if not self.alive[i]:
+                v_old, w_old = vec3(0.0), vec3(0.0)
             v_new, w_new = v_old, w_old
-            if not self.kinematic[i]:
+            if not self.kinematic[i] and self.alive[i]:
                 damp = 1.0 / (1.0 + self.global_damping[None] * dt)
                 v_new = (v_old + dt * self.inv_mass[i] * self.force[i]) * damp
                 w_new = (w_old + dt * self.inv_inertia[i] * self.torque[i]) * damp
             # energies at time t use the average of the half-step velocities around t
             v_mid, w_mid = 0.5 * (v_old + v_new), 0.5 * (w_old + w_new)
             self.kinetic[i] = 0.5 * (self.mass[i] * v_mid.norm_sqr() + self.inertia[i] * w_mid.norm_sqr())
-            self.gravity_energy[i] = -self.mass[i] * self.gravity[None].dot(self.position(i))
+            self.gravity_energy[i] = -self.mass[i] * self.gravity[None].dot(self.position(i)) * self.alive[i]
             self.v[i] = v_new
             self.w[i] = w_new
             self.u[i] += dt * v_new
@@ -551,26 +621,163 @@ class World:
                 self.proj_v[p] = v_new
                 self.proj_x[p] += dt * v_new
 
+    @ti.func
+    def stage_crush(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
+        if ti.static(self.crushing):
+            for i in self.u:
+                if self.crush_pending[i] and self.alive[i]:
+                    self.crush_element(i)
+
+    @ti.func
+    def crush_element(self, i):
+        """Turn element i into Gaudin-Schuhmann debris and dust; its mass is spent exactly:
+        the dust share M (x_dust / x_max)^m, then pieces drawn from the piece-count density
+        until the rest is used (the last piece takes what remains)."""
+        c = self.crush
+        m, x_dust = c.distribution_modulus, c.dust_size
+        total = self.mass[i]
+        size = self.element_size[i]
+        x_max = self.crush_top_size[i]
+        dust = total
+        if x_max > x_dust:
+            dust = total * ti.pow(x_dust / x_max, m)
+        budget = total - dust
+        xi, vi, wi, qi, ri = self.position(i), self.v[i], self.w[i], self.q[i], self.radius[i]
+        k = 0
+        while budget > 0.0 and k < MAX_PIECES_PER_ELEMENT:
+            u = crushing.hash_uniform(i, k, self.seed)
+            x = crushing.piece_size_ti(u, m, x_dust, x_max)
+            piece = total * (x / size) ** 3
+            if piece >= budget:  # the last piece: what remains, at its own size
+                piece = budget
+                x = size * ti.pow(budget / total, 1.0 / 3.0)
+            budget -= piece
+            if x < x_dust:
+                dust += piece
+            else:
+                offset = vec3(crushing.hash_uniform(i, k, self.seed + 1), crushing.hash_uniform(i, k, self.seed + 2),
+                              crushing.hash_uniform(i, k, self.seed + 3)) * 2.0 - 1.0
+                offset *= 0.7 * ri
+                spin = wi + 10.0 * (vec3(crushing.hash_uniform(i, k, self.seed + 4),
+                                         crushing.hash_uniform(i, k, self.seed + 5),
+                                         crushing.hash_uniform(i, k, self.seed + 6)) - 0.5)
+                if self.debris.add(xi + offset, vi + wi.cross(offset), qi, spin, x, piece, i) < 0:
+                    dust += piece  # pool full: merged into dust, counted as overflow
+            k += 1
+        dust += budget  # pieces beyond the per-element cap
+        ti.atomic_add(self.mass_to_dust[None], dust)
+        if ti.static(self.has_dust):
+            self.dust.deposit(xi, dust, vi)
+        self.alive[i] = 0
+        self.crush_pending[i] = 0
+        ti.atomic_add(self.crushed_count[None], 1)
+        self.drift_exceeded[None] = 1  # drop it from the neighbour lists
+
+    @ti.func
+    def stage_debris(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
+        if ti.static(self.crushing):
+            for k in range(self.debris.live_count()):
+                if debris_dt > 0.0:
+                    self.step_debris(k, debris_dt)
+
+    @ti.func
+    def step_debris(self, k, dt):
+        d = self.debris
+        c = self.crush
+        state = d.state[k]
+        awake = state == debrislib.AWAKE
+        if state == debrislib.ASLEEP:
+            awake = (k + d.steps[None]) % debrislib.WAKE_CHECK_EVERY == 0 and self.touching_body(d.x[k])
+            if awake:
+                d.state[k] = debrislib.AWAKE
+                d.still[k] = 0
+        if awake:
+            air = vec3(0.0)
+            drag = 0.0
+            if ti.static(self.has_dust):
+                air = self.dust.velocity_at(d.x[k])
+                drag = c.debris_drag
+            d.integrate(k, dt, self.gravity[None], air, drag)
+            e, mu = self.material.restitution, self.friction[None]
+            if ti.static(self.solver.ground):
+                if d.x[k][1] < 0.0:
+                    d.x[k][1] = 0.0
+                    d.bounce(k, vec3(0.0, 1.0, 0.0), vec3(0.0), e, mu)
+            self.debris_against_bodies(k, e, mu)
+            d.settle_check(k, c.sleep_speed)
+        if k == 0:
+            d.steps[None] += 1
+
+    @ti.func
+    def touching_body(self, p):
+        """Whether point p is inside a live element or an active projectile."""
+        touching = False
+        for q in range(self.n_projectiles):
+            if self.proj_active[q] and (p - self.proj_x[q]).norm() < self.proj_radius[q]:
+                touching = True
+        reach = self.max_radius + 0.5 * self.skin
+        lo, hi = self.cell_of(p - reach), self.cell_of(p + reach)
+        for cx, cy, cz in ti.ndrange((lo[0], hi[0] + 1), (lo[1], hi[1] + 1), (lo[2], hi[2] + 1)):
+            cell = ti.Vector([cx, cy, cz])
+            h = self.bucket_of(cell)
+            for s in range(ti.min(self.cell_count[h], self.cell_capacity)):
+                j = self.cell_items[h, s]
+                if self.alive[j] and (self.grid_cell[j] == cell).all() and (p - self.position(j)).norm() < self.radius[j]:
+                    touching = True
+        return touching
+
+    @ti.func
+    def debris_against_bodies(self, k, restitution, friction):
+        """Push debris point k out of live elements and projectiles it entered, and bounce it."""
+        d = self.debris
+        for q in range(self.n_projectiles):
+            if self.proj_active[q]:
+                delta = d.x[k] - self.proj_x[q]
+                dist = delta.norm()
+                if dist < self.proj_radius[q] and dist > 1e-9:
+                    normal = delta / dist
+                    d.x[k] = self.proj_x[q] + normal * self.proj_radius[q]
+                    d.bounce(k, normal, self.proj_v[q], restitution, friction)
+        reach = self.max_radius + 0.5 * self.skin
+        p = d.x[k]
+        lo, hi = self.cell_of(p - reach), self.cell_of(p + reach)
+        for cx, cy, cz in ti.ndrange((lo[0], hi[0] + 1), (lo[1], hi[1] + 1), (lo[2], hi[2] + 1)):
+            cell = ti.Vector([cx, cy, cz])
+            h = self.bucket_of(cell)
+            for s in range(ti.min(self.cell_count[h], self.cell_capacity)):
+                j = self.cell_items[h, s]
+                if self.alive[j] and (self.grid_cell[j] == cell).all():
+                    centre = self.position(j)
+                    delta = d.x[k] - centre
+                    dist = delta.norm()
+                    if dist < self.radius[j] and dist > 1e-9:
+                        normal = delta / dist
+                        arm = normal * self.radius[j]
+                        d.x[k] = centre + arm
+                        d.bounce(k, normal, self.v[j] + self.w[j].cross(arm), restitution, friction)
+
     @ti.kernel
-    def substep(self, dt: ti.f32, t: ti.f32):
+    def substep(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
         """One substep in one launch; each stage is a top-level (parallel) loop."""
-        self.stage_grid_decide(dt, t)
-        self.stage_grid_clear(dt, t)
-        self.stage_grid_insert(dt, t)
-        self.stage_grid_sort(dt, t)
-        self.stage_neighbor_lists(dt, t)
-        self.stage_bonds(dt, t)
-        self.stage_element_forces(dt, t)
-        self.stage_projectile_forces(dt, t)
-        self.stage_integrate(dt, t)
+        self.stage_grid_decide(dt, t, debris_dt)
+        self.stage_grid_clear(dt, t, debris_dt)
+        self.stage_grid_insert(dt, t, debris_dt)
+        self.stage_grid_sort(dt, t, debris_dt)
+        self.stage_neighbor_lists(dt, t, debris_dt)
+        self.stage_bonds(dt, t, debris_dt)
+        self.stage_element_forces(dt, t, debris_dt)
+        self.stage_projectile_forces(dt, t, debris_dt)
+        self.stage_integrate(dt, t, debris_dt)
+        self.stage_crush(dt, t, debris_dt)
+        self.stage_debris(dt, t, debris_dt)
 
     @property
     def _stage_kernels(self):
         if not hasattr(self, "_stage_kernel_cache"):
             def make(stage):
                 @ti.kernel
-                def run(dt: ti.f32, t: ti.f32):
-                    stage(dt, t)
+                def run(dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
+                    stage(dt, t, debris_dt)
                 return run
             self._stage_kernel_cache = [make(getattr(self, "stage_" + s)) for s in STAGES]
         return self._stage_kernel_cache
@@ -581,7 +788,10 @@ class World:
         for k in self.totals:
             self.totals[k] = 0.0
         self.intact_total[None] = 0
+        self.alive_total[None] = 0
         for i in self.u:
+            self.alive_total[None] += self.alive[i]
+            self.totals[4] += self.mass[i] * self.alive[i]
             self.totals[0] += self.kinetic[i]
             self.totals[2] += self.contact_energy[i]
             self.totals[3] += self.gravity_energy[i]
@@ -592,17 +802,28 @@ class World:
             self.totals[1] += self.bond_energy[b]
             if self.bond_state[b] == bondlib.INTACT:
                 self.intact_total[None] += 1
+        if ti.static(self.crushing):
+            for k in range(self.debris.live_count()):
+                self.totals[5] += self.debris.mass[k]
 
     def stats(self) -> FrameStats:
         """Totals for the current state: energies are those at the start of the last substep."""
         self._reduce()
         totals = self.totals.to_numpy().astype(np.float64)
         broken = self.broken_count.to_numpy()
+        crush = {}
+        if self.crush is not None:
+            spawned = int(self.debris.count[None])
+            crush = dict(elements_crushed=int(self.crushed_count[None]),
+                         debris_alive=min(spawned, self.debris.capacity),
+                         debris_overflow=int(self.debris.overflow[None]),
+                         mass_debris=float(totals[5]), mass_dust=float(self.mass_to_dust[None]))
         return FrameStats(
-            t=self.time, elements_alive=self.n_elements, bonds_intact=int(self.intact_total[None]),
+            t=self.time, elements_alive=int(self.alive_total[None]), bonds_intact=int(self.intact_total[None]),
             bonds_broken={name: int(broken[k + 1]) for k, name in enumerate(bondlib.MODES)},
             kinetic_energy=float(totals[0]), elastic_energy=float(totals[1] + totals[2]),
-            gravity_energy=float(totals[3]), grid_overflow=int(self.grid_overflow[None]))
+            gravity_energy=float(totals[3]), grid_overflow=int(self.grid_overflow[None]),
+            mass_elements=float(totals[4]), **crush)
 
     def break_log(self) -> dict:
         """Logged breaks sorted by (time, bond): bond, mode name, time (s), position (m)."""
