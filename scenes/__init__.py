@@ -1,7 +1,7 @@
 """Built-in scenes by name; keys 1..9 in the window follow this order."""
-from scenes import drop, wall
+from scenes import drop, pillar, wall
 
-SCENES = {scene.name: scene for scene in (wall.SCENE, drop.SCENE)}
+SCENES = {scene.name: scene for scene in (wall.SCENE, drop.SCENE, pillar.SCENE)}
 DEFAULT_SCENE = "wall"
 
 

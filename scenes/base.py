@@ -8,7 +8,7 @@ from typing import Callable
 import numpy as np
 import trimesh
 
-from ti_sim.config import MaterialConfig, Projectile, SolverConfig
+from ti_sim.config import CrushConfig, DustConfig, MaterialConfig, Projectile, SolverConfig
 
 
 @dataclass(frozen=True)
@@ -22,6 +22,9 @@ class Scene:
     """Element spacing of the jittered packing, m (about the element diameter)."""
     material: MaterialConfig = field(default_factory=MaterialConfig)
     solver: SolverConfig = field(default_factory=SolverConfig)
+    crush: CrushConfig = field(default_factory=CrushConfig)
+    """Crushing into debris and dust; off unless the scene turns it on."""
+    dust: DustConfig = field(default_factory=DustConfig)
     projectiles: tuple = ()
     """Projectile throws with their times."""
     settle_time: float = 0.0

@@ -35,7 +35,9 @@ def pair_bond_lookup(bonds: np.ndarray, n_elements: int):
 class FragmentMesh:
     """Render geometry of one World's object: rest vertices, bindings and triangles."""
 
-    def __init__(self, packing, world):
+    def __init__(self, packing, world, debris_triangles: int = 0):
+        """debris_triangles: room for debris pieces drawn each frame after the fragments
+        (instances of their parent's piece, written per frame; 0 when nothing crushes)."""
         if packing.piece_vertices is None:
             raise ValueError("the packing was built without render pieces")
         self.world = world
@@ -51,20 +53,34 @@ class FragmentMesh:
         tri_bond = np.where((neighbor >= 0) & (tri_bond < 0), ALWAYS_CRACK, tri_bond).astype(np.int32)
 
         self.n_vertices, self.n_triangles = len(verts), len(tris)
+        # debris slots follow the fragments in the same buffers: one draw call for both
+        self.debris_triangles = debris_triangles
+        self.capacity_vertices = self.n_vertices + 3 * debris_triangles
+        self.capacity_triangles = self.n_triangles + debris_triangles
         self.rest_vertex = ti.Vector.field(3, ti.f32, self.n_vertices)
         self.vertex_element = ti.field(ti.i32, self.n_vertices)
         self.weld_element = ti.Vector.field(weld.shape[1], ti.i32, self.n_vertices)
         self.weld_bond = ti.Vector.field(weld.shape[1], ti.i32, self.n_vertices)
-        self.vertices = ti.Vector.field(3, ti.f32, self.n_vertices)
-        self.triangles = ti.Vector.field(3, ti.i32, self.n_triangles)
+        self.vertices = ti.Vector.field(3, ti.f32, self.capacity_vertices)
+        self.triangles = ti.Vector.field(3, ti.i32, self.capacity_triangles)
         self.triangle_bond = ti.field(ti.i32, self.n_triangles)
-        self.triangle_material = ti.field(ti.i32, self.n_triangles)
+        self.triangle_material = ti.field(ti.i32, self.capacity_triangles)
         self.rest_vertex.from_numpy(verts)
         self.vertex_element.from_numpy(owner)
         self.weld_element.from_numpy(weld)
         self.weld_bond.from_numpy(weld_bond)
-        self.triangles.from_numpy(tris)
+        self.triangles.from_numpy(np.concatenate([tris, np.zeros((debris_triangles, 3), np.int32)]))
         self.triangle_bond.from_numpy(tri_bond)
+        if debris_triangles:
+            n = packing.n_elements
+            self.piece_first_vertex = ti.field(ti.i32, n + 1)
+            self.piece_first_triangle = ti.field(ti.i32, n + 1)
+            self.piece_size = ti.field(ti.f32, n)  # m, cube root of the cell volume
+            self.piece_first_vertex.from_numpy(np.concatenate([[0], np.cumsum(np.bincount(owner, minlength=n))]).astype(np.int32))
+            self.piece_first_triangle.from_numpy(np.concatenate([[0], np.cumsum(np.bincount(owner[tris[:, 0]], minlength=n))]).astype(np.int32))
+            self.piece_size.from_numpy(np.cbrt(packing.volumes).astype(np.float32))
+            self.debris_drawn = ti.field(ti.i32, ())
+            self.debris_tri_count = ti.field(ti.i32, ())
         self.welds = weld.shape[1]
         self.update()
 
@@ -77,7 +93,7 @@ class FragmentMesh:
     @ti.kernel
     def update(self):
         """Vertex positions and triangle materials for the current world state."""
-        for v in self.vertices:
+        for v in range(self.n_vertices):
             p = self.rest_vertex[v]
             total = self.pose_of(self.vertex_element[v], p)
             count = 1.0
@@ -88,7 +104,7 @@ class FragmentMesh:
                         total += self.pose_of(other, p)
                         count += 1.0
             self.vertices[v] = total / count
-        for t in self.triangles:
+        for t in range(self.n_triangles):
             bond = self.triangle_bond[t]
             material = SURFACE
             if bond == ALWAYS_CRACK:
@@ -97,4 +113,38 @@ class FragmentMesh:
                 material = HIDDEN
                 if self.world.bond_state[bond] != 0:
                     material = CRACK
+            if not self.world.alive[self.vertex_element[self.triangles[t][0]]]:
+                material = HIDDEN  # crushed: its mass is debris and dust now
             self.triangle_material[t] = material
+
+    @ti.kernel
+    def update_debris(self, eye: ti.math.vec3, focal_px: ti.f32):
+        """Debris pieces as their parent's Voronoi piece scaled to the piece's size and turned
+        by its orientation, written after the fragments. Rule: a piece whose projected size is
+        under one pixel is skipped; pieces are taken in pool order until the room is used."""
+        pool = self.world.debris
+        for t in range(self.n_triangles, self.capacity_triangles):
+            self.triangle_material[t] = HIDDEN
+        self.debris_drawn[None] = 0
+        self.debris_tri_count[None] = 0
+        ti.loop_config(serialize=True)  # pool order, so the same pieces are drawn every run
+        for k in range(pool.live_count()):
+            e = pool.parent[k]
+            first_t, last_t = self.piece_first_triangle[e], self.piece_first_triangle[e + 1]
+            used = self.debris_tri_count[None]
+            depth = (pool.x[k] - eye).norm()
+            pixels = pool.size[k] * focal_px / ti.max(depth, 1e-3)
+            if pixels >= 1.0 and used + (last_t - first_t) <= self.debris_triangles:
+                scale = pool.size[k] / self.piece_size[e]
+                base_v = self.n_vertices + 3 * used
+                centre = self.world.rest_position[e]
+                for t in range(first_t, last_t):
+                    slot = self.n_triangles + used + (t - first_t)
+                    for c in ti.static(range(3)):
+                        p = self.rest_vertex[self.triangles[t][c]]
+                        vi = base_v + 3 * (t - first_t) + c
+                        self.vertices[vi] = pool.x[k] + quat_rotate(pool.q[k], scale * (p - centre))
+                        self.triangles[slot][c] = vi
+                    self.triangle_material[slot] = SURFACE if self.triangle_bond[t] == -1 else CRACK
+                self.debris_tri_count[None] = used + (last_t - first_t)
+                self.debris_drawn[None] += 1

@@ -17,6 +17,8 @@ from .fragments import FragmentMesh
 from .raster import Rasterizer
 
 STAGE_NAMES = ("sim", "dust", "raster", "volume", "composite")
+DEBRIS_TRIANGLES = 60_000
+"""Room for debris pieces in the draw buffers (about 1,500 pieces of ~40 triangles)."""
 
 
 class Shot:
@@ -24,9 +26,10 @@ class Shot:
         self.scene, self.res, self.seed, self.fps = scene, tuple(res), seed, fps
         built = build_world(scene, seed=seed)
         self.packing, self.world = built.packing, built.world
-        self.fragments = FragmentMesh(self.packing, self.world)
-        self.raster = Rasterizer(self.res, max_vertices=self.fragments.n_vertices,
-                                 max_triangles=self.fragments.n_triangles,
+        self.fragments = FragmentMesh(self.packing, self.world,
+                                      debris_triangles=DEBRIS_TRIANGLES if self.world.crushing else 0)
+        self.raster = Rasterizer(self.res, max_vertices=self.fragments.capacity_vertices,
+                                 max_triangles=self.fragments.capacity_triangles,
                                  max_spheres=self.world.n_projectiles, ssaa=ssaa)
         self.raster.set_material_colors(surface=scene.surface_color, crack=scene.crack_color)
         lo, hi = self.packing.positions.min(0), self.packing.positions.max(0)
@@ -66,9 +69,13 @@ class Shot:
         """Render the current state into `raster.image` (and `raster.depth`)."""
         start = time.perf_counter()
         self.fragments.update()
+        if self.world.crushing:
+            eye = self.camera.basis()[0]
+            focal_px = 0.5 * self.res[1] / self.camera.tan_half_fov()
+            self.fragments.update_debris(ti.math.vec3(*eye), focal_px)
         w = self.world
         self.raster.render(self.camera, self.fragments.vertices, self.fragments.triangles,
-                           self.fragments.triangle_material, self.fragments.n_triangles,
+                           self.fragments.triangle_material, self.fragments.capacity_triangles,
                            w.proj_x, w.proj_radius, w.n_projectiles)
         ti.sync()
         self.ms["raster"] = 1e3 * (time.perf_counter() - start)
@@ -93,4 +100,7 @@ class Shot:
                 "elements_alive": s.elements_alive, "bonds_intact": s.bonds_intact,
                 "bonds_broken": s.bonds_broken, "kinetic_energy": s.kinetic_energy,
                 "elastic_energy": s.elastic_energy, "grid_overflow": s.grid_overflow,
+                "elements_crushed": s.elements_crushed, "debris_alive": s.debris_alive,
+                "debris_overflow": s.debris_overflow, "mass_elements": s.mass_elements,
+                "mass_debris": s.mass_debris, "mass_dust": s.mass_dust,
                 "ms": {k: round(v, 3) for k, v in self.ms.items()}}

@@ -37,7 +37,7 @@ def build_world(scene, seed: int = 0, with_pieces: bool = True, spacing: float |
     packing = build_packing(scene, seed, with_pieces, spacing)
     material, solver = material or scene.material, solver or scene.solver
     anchored = scene.anchored(packing.positions)
-    world = World(packing, material, solver, kinematic=anchored)
+    world = World(packing, material, solver, kinematic=anchored, crush=scene.crush, seed=seed)
     if scene.settle_time > 0.0:
         settle_in_place(world, packing, anchored, scene.settle_time)
     return Built(scene=scene, packing=packing, world=world)

@@ -531,11 +531,10 @@ class World:
                     torque += self.bond_torque_j[b]
             if ti.static(self.crushing):
                 if self.alive[i] and not self.kinematic[i] and stored > self.crush_threshold[i]:
-                    c = self.crush
                     self.crush_pending[i] = 1
                     self.crush_top_size[i] = crushing.top_size_ti(
-                        stored, self.volume[i], self.element_size[i], c.distribution_modulus,
-                        c.finest_size, c.surface_energy)
+                        stored, self.volume[i], self.element_size[i], self.crush.distribution_modulus,
+                        self.crush.finest_size, self.crush.surface_energy)
             energy = 0.0
             for s in range(self.neighbor_count[i]):
                 j = self.neighbors[i, s]
@@ -633,8 +632,7 @@ class World:
         """Turn element i into Gaudin-Schuhmann debris and dust; its mass is spent exactly:
         the dust share M (x_dust / x_max)^m, then pieces drawn from the piece-count density
         until the rest is used (the last piece takes what remains)."""
-        c = self.crush
-        m, x_dust = c.distribution_modulus, c.dust_size
+        m, x_dust = ti.static(self.crush.distribution_modulus, self.crush.dust_size)
         total = self.mass[i]
         size = self.element_size[i]
         x_max = self.crush_top_size[i]
@@ -683,7 +681,6 @@ class World:
     @ti.func
     def step_debris(self, k, dt):
         d = self.debris
-        c = self.crush
         state = d.state[k]
         awake = state == debrislib.AWAKE
         if state == debrislib.ASLEEP:
@@ -696,7 +693,7 @@ class World:
             drag = 0.0
             if ti.static(self.has_dust):
                 air = self.dust.velocity_at(d.x[k])
-                drag = c.debris_drag
+                drag = self.crush.debris_drag
             d.integrate(k, dt, self.gravity[None], air, drag)
             e, mu = self.material.restitution, self.friction[None]
             if ti.static(self.solver.ground):
@@ -704,7 +701,7 @@ class World:
                     d.x[k][1] = 0.0
                     d.bounce(k, vec3(0.0, 1.0, 0.0), vec3(0.0), e, mu)
             self.debris_against_bodies(k, e, mu)
-            d.settle_check(k, c.sleep_speed)
+            d.settle_check(k, self.crush.sleep_speed)
         if k == 0:
             d.steps[None] += 1
 
