@@ -72,9 +72,11 @@ class DustGrid:
         self.density_forward = ti.field(f32, n)    # MacCormack forward pass
         self.density_backward = ti.field(f32, n)   # backward pass, then the corrected value
         self.velocity = ti.Vector.field(3, f32, faces)           # m/s, MAC (module docstring)
-        self.velocity_forward = ti.Vector.field(3, f32, faces)   # also cell-centred velocity for vorticity
+        self.velocity_forward = ti.Vector.field(3, f32, faces)   # also the vorticity force
         self.velocity_backward = ti.Vector.field(3, f32, faces)  # also the corrected value
-        self.vorticity_field = ti.Vector.field(3, f32, n)        # curl u at cell centres, 1/s
+        self.velocity_centre = ti.Vector.field(3, f32, n)  # face average at cell centres, m/s
+        self.departure = ti.Vector.field(3, f32, faces)    # MacCormack back-traced points, m
+        self.vorticity_field = ti.Vector.field(3, f32, n)  # curl u at cell centres, 1/s
         self.pressure = ti.field(f32, n)       # phi = p dt / rho_air, m^2/s: u -= grad phi
         self.pressure_next = ti.field(f32, n)  # Jacobi's second buffer
         self.divergence = ti.field(f32, n)     # 1/s
@@ -195,11 +197,27 @@ class DustGrid:
         return value, lo, hi
 
     @ti.func
+    def _centre_velocity_at(self, p):
+        """Cell-centred air velocity at p, trilinear, zero-gradient outside (m/s)."""
+        size = self._size()
+        c = ti.math.clamp(self._grid_coord(p) - 0.5, 0.0, ti.cast(size - 1, f32))
+        base = ti.math.clamp(ti.cast(ti.floor(c), i32), 0, size - 2)
+        frac = c - ti.cast(base, f32)
+        u = vec3(0.0)
+        for o in ti.static(ti.grouped(ti.ndrange(2, 2, 2))):
+            w = 1.0
+            for a in ti.static(range(3)):
+                w *= frac[a] if o[a] == 1 else 1.0 - frac[a]
+            u += w * self.velocity_centre[base + o]
+        return u
+
+    @ti.func
     def _trace(self, x, dt):
-        """Point reached from x after time dt along the frozen air velocity, m (RK2 midpoint);
-        dt < 0 traces back."""
-        mid = x + 0.5 * dt * self._sample_velocity(self.velocity, x)
-        return x + dt * self._sample_velocity(self.velocity, mid)
+        """Point reached from x after time dt along the frozen air velocity, m (RK2 midpoint;
+        dt < 0 traces back). It reads the cell-centred copy of the velocity: one vec3
+        stencil instead of three staggered ones keeps the advection kernels small."""
+        mid = x + 0.5 * dt * self._centre_velocity_at(x)
+        return x + dt * self._centre_velocity_at(mid)
 
     # ------------------------------------------------------------------ public funcs
     @ti.func
@@ -278,6 +296,7 @@ class DustGrid:
         Sets self.last_residual (one read of a 0-D field)."""
         dt = float(dt)
         self._apply_sources()
+        self._cell_velocity()  # the tracing velocity of both advections
         self._advect_density(dt)
         self._advect_velocity(dt)
         if self.config.vorticity > 0.0:
@@ -402,9 +421,11 @@ class DustGrid:
             self.mass_scratch[k] = 0.0
         for c in ti.grouped(self.density):
             self.mass_scratch[0] += self.density[c]
-            value, lo, hi = self._sample_density(self.density, self._trace(self._cell_centre(c), -dt))
+            x = self._trace(self._cell_centre(c), -dt)
+            self.departure[c] = x
+            value, lo, hi = self._sample_density(self.density, x)
             self.density_forward[c] = value
-        # booked outflow: upwind flux through open faces, kg / (kg/m^3 * m^3) = cell-sum units
+        # booked outflow: upwind flux through open faces, in density-sum units (x volume = kg)
         for c in ti.grouped(self.density):
             flux = 0.0
             for a in ti.static(range(3)):
@@ -423,7 +444,7 @@ class DustGrid:
                                                  self._trace(self._cell_centre(c), dt))
             self.density_backward[c] = value
         for c in ti.grouped(self.density):
-            value, lo, hi = self._sample_density(self.density, self._trace(self._cell_centre(c), -dt))
+            value, lo, hi = self._sample_density(self.density, self.departure[c])
             corrected = self.density_forward[c] + 0.5 * (self.density[c] - self.density_backward[c])
             corrected = ti.max(ti.math.clamp(corrected, lo, hi), 0.0)
             self.density_backward[c] = corrected
@@ -442,43 +463,51 @@ class DustGrid:
             self.density[c] = self.density_backward[c] * self.mass_scratch[0]
 
     @ti.kernel
-    def _advect_velocity(self, dt: f32):
-        """MacCormack for the momentum equation's advection term D u / Dt = 0, component by
-        component at its own faces, clamped like the density."""
+    def _advect_face_forward(self, d: ti.template(), dt: f32):
+        """MacCormack for the advection term of the momentum equation, D u_d / Dt = 0, on the
+        faces of component d (one small kernel per pass and component: fast to compile).
+        Forward pass: u_f at the back-traced departure point (stored)."""
         for I in ti.grouped(self.velocity):
-            for d in ti.static(range(3)):
-                if self._face_valid(d, I):
-                    value, lo, hi = self._sample_face(self.velocity, d,
-                                                      self._trace(self._face_centre(d, I), -dt))
-                    self.velocity_forward[I][d] = value
+            if self._face_valid(d, I):
+                x = self._trace(self._face_centre(d, I), -dt)
+                self.departure[I] = x
+                value, lo, hi = self._sample_face(self.velocity, d, x)
+                self.velocity_forward[I][d] = value
+
+    @ti.kernel
+    def _advect_face_backward(self, d: ti.template(), dt: f32):
+        """Backward pass: u_b = u_f traced forward; then u_new = u_f + (u - u_b) / 2 clamped to
+        the departure point's 8-sample min/max, into velocity_backward (u stays old)."""
         for I in ti.grouped(self.velocity):
-            for d in ti.static(range(3)):
-                if self._face_valid(d, I):
-                    value, lo, hi = self._sample_face(self.velocity_forward, d,
-                                                      self._trace(self._face_centre(d, I), dt))
-                    self.velocity_backward[I][d] = value
-        for I in ti.grouped(self.velocity):
-            for d in ti.static(range(3)):
-                if self._face_valid(d, I):
-                    value, lo, hi = self._sample_face(self.velocity, d,
-                                                  self._trace(self._face_centre(d, I), -dt))
-                    corrected = (self.velocity_forward[I][d]
-                                 + 0.5 * (self.velocity[I][d] - self.velocity_backward[I][d]))
-                    self.velocity_backward[I][d] = ti.math.clamp(corrected, lo, hi)
+            if self._face_valid(d, I):
+                back, lo0, hi0 = self._sample_face(self.velocity_forward, d,
+                                                   self._trace(self._face_centre(d, I), dt))
+                value, lo, hi = self._sample_face(self.velocity, d, self.departure[I])
+                corrected = self.velocity_forward[I][d] + 0.5 * (self.velocity[I][d] - back)
+                self.velocity_backward[I][d] = ti.math.clamp(corrected, lo, hi)
+
+    @ti.kernel
+    def _copy_velocity(self):
         for I in ti.grouped(self.velocity):
             self.velocity[I] = self.velocity_backward[I]
+
+    def _advect_velocity(self, dt):
+        for d in range(3):
+            self._advect_face_forward(d, dt)
+            self._advect_face_backward(d, dt)
+        self._copy_velocity()
 
     # ------------------------------------------------------------------ kernels: forces
     @ti.kernel
     def _cell_velocity(self):
-        # face average to cell centres, stored in velocity_forward (free after advection)
+        # face average to cell centres (tracing and vorticity)
         for c in ti.grouped(self.density):
             u = vec3(0.0)
             for d in ti.static(range(3)):
                 f = c
                 f[d] += 1
                 u[d] = 0.5 * (self.velocity[c][d] + self.velocity[f][d])
-            self.velocity_forward[c] = u
+            self.velocity_centre[c] = u
 
     @ti.kernel
     def _curl(self):
@@ -492,7 +521,7 @@ class DustGrid:
                 hi[a] = ti.min(c[a] + 1, s[a] - 1)
                 lo[a] = ti.max(c[a] - 1, 0)
                 span = ti.cast(hi[a] - lo[a], f32) * ti.static(self.h)
-                du = self.velocity_forward[hi] - self.velocity_forward[lo]
+                du = self.velocity_centre[hi] - self.velocity_centre[lo]
                 for b in ti.static(range(3)):
                     grad[a, b] = du[b] / span
             self.vorticity_field[c] = vec3(grad[1, 2] - grad[2, 1], grad[2, 0] - grad[0, 2],

@@ -696,11 +696,11 @@ class World:
                 drag = self.crush.debris_drag
             d.integrate(k, dt, self.gravity[None], air, drag)
             e, mu = self.material.restitution, self.friction[None]
-            if ti.static(self.solver.ground):
+            self.debris_against_bodies(k, e, mu)
+            if ti.static(self.solver.ground):  # last, so that a push out of a body never sinks it
                 if d.x[k][1] < 0.0:
                     d.x[k][1] = 0.0
                     d.bounce(k, vec3(0.0, 1.0, 0.0), vec3(0.0), e, mu)
-            self.debris_against_bodies(k, e, mu)
             d.settle_check(k, self.crush.sleep_speed)
         if k == 0:
             d.steps[None] += 1

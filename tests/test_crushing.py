@@ -1,0 +1,112 @@
+"""Crushing (Rittinger + Gaudin-Schuhmann), the debris pool and mass conservation."""
+import math
+
+import numpy as np
+import pytest
+import taichi as ti
+from scipy import stats
+
+from ti_sim import crushing
+
+
+def gs_cdf_above_dust(x, m, x_dust, x_max):
+    """Mass fraction P(x) = (x / x_max)^m, truncated to the debris range [x_dust, x_max]."""
+    low = (x_dust / x_max) ** m
+    return (np.clip(x / x_max, 0, 1) ** m - low) / (1.0 - low)
+
+
+@pytest.mark.parametrize("m", [0.8, 1.6])
+def test_piece_sizes_follow_gaudin_schuhmann_by_mass(arch, m):
+    """Pieces drawn by the solver's sampler carry mass ~x^3; keeping each with probability
+    (x / x_max)^3 gives mass-weighted draws, which must follow P(x) (KS test)."""
+    n, x_dust, x_max = 100_000, 0.01, 0.06
+    sizes = ti.field(ti.f32, n)
+
+    @ti.kernel
+    def draw():
+        for k in sizes:
+            sizes[k] = crushing.piece_size_ti(crushing.hash_uniform(k, 7, 3), m, x_dust, x_max)
+
+    draw()
+    x = sizes.to_numpy().astype(np.float64)
+    assert x.min() >= x_dust * (1 - 1e-5) and x.max() <= x_max * (1 + 1e-5), "sizes outside [x_dust, x_max]"
+    keep = np.random.default_rng(0).random(n) < (x / x_max) ** 3
+    result = stats.kstest(x[keep], lambda v: gs_cdf_above_dust(v, m, x_dust, x_max))
+    assert result.pvalue > 0.01, f"KS p = {result.pvalue:.4f} for m = {m} ({keep.sum()} mass-weighted draws)"
+
+
+def test_top_size_falls_with_energy_and_crush_threshold_is_where_it_reaches_the_element_size(cpu):
+    volume, m, x_min, gamma = 1e-3, 0.8, 1e-5, 1.0
+    size = volume ** (1 / 3)
+    threshold = float(crushing.crush_energy(np.array([volume]), m, x_min, gamma)[0])
+    energies = threshold * np.array([0.5, 0.99, 1.01, 2.0, 10.0, 100.0])
+    out = ti.field(ti.f32, len(energies))
+
+    @ti.kernel
+    def solve(e: ti.types.ndarray()):
+        for k in out:
+            out[k] = crushing.top_size_ti(e[k], volume, size, m, x_min, gamma)
+
+    solve(energies.astype(np.float32))
+    x_max = out.to_numpy()
+    assert np.all(np.diff(x_max) <= 0), f"x_max must not grow with energy: {x_max}"
+    assert x_max[1] >= size * (1 - 1e-4) and x_max[2] < size, \
+        f"below the threshold x_max {x_max[1]:.5f} >= d = {size:.5f}; above it {x_max[2]:.5f} < d"
+    host = [crushing.top_size(e, volume, m, x_min, gamma) for e in energies[2:]]
+    assert np.allclose(x_max[2:], host, rtol=1e-4), f"kernel {x_max[2:]} vs host bisection {host}"
+    # Rittinger: the surface made equals E / gamma
+    for e, x in zip(energies[2:], x_max[2:]):
+        made = 6 * volume * (crushing.surface_per_volume(x, m, x_min) - 1 / size)
+        assert made == pytest.approx(e / gamma, rel=1e-3), "new surface differs from E / gamma"
+
+
+@pytest.fixture(scope="module")
+def pillar_run():
+    """The pillar scene run for 1 s without rendering: crushing, debris and their masses."""
+    ti.init(arch=ti.cpu, random_seed=0, offline_cache=True, log_level=ti.WARN)
+    from scenes import get_scene
+    from ti_sim.build import ProjectileSchedule, build_world
+    scene = get_scene("pillar")
+    built = build_world(scene, with_pieces=False)
+    world = built.world
+    schedule = ProjectileSchedule(scene.projectiles)
+    records = []
+    for _ in range(30):
+        schedule.due(world, world.time + 1 / 30)
+        world.advance(1 / 30)
+        records.append(world.stats())
+    debris = {name: getattr(world.debris, name).to_numpy()[:records[-1].debris_alive]
+              for name in ("x", "v", "state", "mass", "size")}
+    yield world, records, debris
+    ti.reset()
+
+
+def test_mass_is_conserved_through_crushing(pillar_run):
+    world, records, _ = pillar_run
+    assert records[-1].elements_crushed > 0, "the pillar scene must crush elements"
+    for r in records:
+        total = r.mass_elements + r.mass_debris + r.mass_dust
+        assert total == pytest.approx(world.total_mass, rel=2e-6), \
+            f"t = {r.t:.3f}: elements {r.mass_elements} + debris {r.mass_debris} + dust {r.mass_dust} != {world.total_mass} kg"
+
+
+def test_debris_stays_above_ground_and_sleepers_rest(pillar_run):
+    _, records, debris = pillar_run
+    assert records[-1].debris_alive > 0, "crushing should have spawned debris"
+    assert debris["x"][:, 1].min() >= 0.0, f"debris below the ground: y = {debris['x'][:, 1].min():.4f} m"
+    asleep = debris["state"] == 2
+    assert np.all(np.abs(debris["v"][asleep]) == 0.0), "sleeping pieces must not move"
+    assert np.all(debris["size"] >= world_dust_size()), "pieces below the dust size must be dust"
+
+
+def world_dust_size():
+    from scenes import get_scene
+    return get_scene("pillar").crush.dust_size * (1 - 1e-5)
+
+
+def test_scene_without_crushing_allocates_no_debris(cpu):
+    from scenes import get_scene
+    from ti_sim.build import build_world
+    world = build_world(get_scene("drop"), with_pieces=False).world
+    assert not world.crushing and not hasattr(world, "debris"), "drop must not allocate a debris pool"
+    assert world.stats().debris_alive == 0
