@@ -2,7 +2,7 @@
 import trimesh
 
 from scenes.base import Scene
-from ti_sim.config import MaterialConfig, Projectile
+from ti_sim.config import CrushConfig, MaterialConfig, Projectile
 
 WIDTH, HEIGHT, THICKNESS = 4.0, 2.5, 0.3
 
@@ -23,6 +23,8 @@ SCENE = Scene(
     material=MaterialConfig(density=2000.0, youngs_modulus=5.0e7, tensile_strain_limit=0.7e-3,
                             shear_strain_limit=8.0e-3, bending_angle_limit=0.03,
                             twist_angle_limit=0.04, restitution=0.3, friction=0.6),
+    # only the elements the ball hammers crush (a few dozen); the rest breaks by its bonds
+    crush=CrushConfig(enabled=True, surface_energy=4.0),
     projectiles=(Projectile(position=(0.3, 1.2, -1.5), velocity=(0.0, 0.3, 8.0), radius=0.4,
                             time=0.05),),
     anchor_below=0.1,
