@@ -5,7 +5,7 @@ format of shared/CONTRACTS.md. Suites run their measurements in fresh subprocess
 this module imports nothing heavy.
 """
 
-SUITES = ("sim",)
+SUITES = ("sim", "dust", "debris")
 
 
 def run_suite(name: str, args) -> int:
@@ -13,4 +13,10 @@ def run_suite(name: str, args) -> int:
     if name == "sim":
         from bench import sim
         return sim.run(args)
+    if name == "debris":
+        from bench import debris
+        return debris.run(args)
+    if name == "dust":
+        from bench import dust
+        return dust.run(args)
     raise ValueError(f"unknown benchmark suite {name!r}; known: {', '.join(SUITES)}.")

@@ -541,17 +541,19 @@ class World:
                 delta = self.position(j) - xi
                 dist = delta.norm()
                 overlap = ri + self.radius[j] - dist
-                if overlap > 0.0 and dist > 1e-9 and self.alive[j] and not self.bonded_intact(i, j):
-                    normal = delta / dist
-                    k_cn = contact_stiffness(self.youngs_modulus[None], effective_radius(ri, self.radius[j]))
-                    eta = damping_coefficient(k_cn, 1.0 / self.mass[i], 1.0 / self.mass[j], self.contact_zeta[None])
-                    arm_i = normal * (ri - 0.5 * overlap)
-                    arm_j = -normal * (self.radius[j] - 0.5 * overlap)
-                    f, tq, e = contact_force(normal, overlap, arm_i, arm_j, self.v[i], self.v[j],
-                                             self.w[i], self.w[j], k_cn, eta, self.friction[None])
-                    force += f
-                    torque += tq
-                    energy += 0.5 * e
+                # nested tests: Taichi's `and` evaluates every operand, and the bond scan is dear
+                if overlap > 0.0 and dist > 1e-9 and self.alive[j]:
+                    if not self.bonded_intact(i, j):
+                        normal = delta / dist
+                        k_cn = contact_stiffness(self.youngs_modulus[None], effective_radius(ri, self.radius[j]))
+                        eta = damping_coefficient(k_cn, 1.0 / self.mass[i], 1.0 / self.mass[j], self.contact_zeta[None])
+                        arm_i = normal * (ri - 0.5 * overlap)
+                        arm_j = -normal * (self.radius[j] - 0.5 * overlap)
+                        f, tq, e = contact_force(normal, overlap, arm_i, arm_j, self.v[i], self.v[j],
+                                                 self.w[i], self.w[j], k_cn, eta, self.friction[None])
+                        force += f
+                        torque += tq
+                        energy += 0.5 * e
             f, tq, e = self.ground_contact(xi, self.v[i], self.w[i], ri, 1.0 / self.mass[i])
             force += f
             torque += tq
@@ -684,10 +686,11 @@ class World:
         state = d.state[k]
         awake = state == debrislib.AWAKE
         if state == debrislib.ASLEEP:
-            awake = (k + d.steps[None]) % debrislib.WAKE_CHECK_EVERY == 0 and self.touching_body(d.x[k])
-            if awake:
-                d.state[k] = debrislib.AWAKE
-                d.still[k] = 0
+            if (k + d.steps[None]) % debrislib.WAKE_CHECK_EVERY == 0:  # nested: `and` evaluates both
+                if self.touching_body(d.x[k]):
+                    awake = True
+                    d.state[k] = debrislib.AWAKE
+                    d.still[k] = 0
         if awake:
             air = vec3(0.0)
             drag = 0.0
