@@ -49,6 +49,8 @@ class Shot:
 
     def reset(self):
         self.world.reset()
+        if self.world.dust is not None:
+            self.world.dust.clear()
         self.schedule.reset()
         self.frame_index = 0
 
@@ -62,6 +64,13 @@ class Shot:
         self.last_substeps = self.world.advance(frame_dt, max_substeps=max_substeps)
         ti.sync()
         self.ms["sim"] = 1e3 * (time.perf_counter() - start)
+        dust = self.world.dust
+        if dust is not None and dust.has_dust():  # nothing is computed before the first dust
+            start = time.perf_counter()
+            dust.mark_solids(self.world)
+            dust.step(self.world.time - before)
+            ti.sync()
+            self.ms["dust"] = 1e3 * (time.perf_counter() - start)
         self.last_sim_dt = self.world.time - before
         self.frame_index += 1
 
@@ -93,6 +102,15 @@ class Shot:
                                     velocity=tuple(map(float, direction * self.scene.click_speed)),
                                     radius=ball.radius, density=ball.density))
 
+    def dust_record(self):
+        dust = self.world.dust
+        if dust is None:
+            return {"dust_residual": 0.0}
+        ledger = dust.mass_balance()
+        return {"dust_residual": dust.last_residual, "dust_grid_mass": ledger["total"],
+                "dust_injected": ledger["injected"], "dust_dissipated": ledger["dissipated"],
+                "dust_outflow": ledger["outflow"]}
+
     def record(self):
         """This frame's figures for --stats (one read of the world's totals)."""
         s = self.world.stats()
@@ -103,4 +121,5 @@ class Shot:
                 "elements_crushed": s.elements_crushed, "debris_alive": s.debris_alive,
                 "debris_overflow": s.debris_overflow, "mass_elements": s.mass_elements,
                 "mass_debris": s.mass_debris, "mass_dust": s.mass_dust,
+                **self.dust_record(),
                 "ms": {k: round(v, 3) for k, v in self.ms.items()}}

@@ -37,10 +37,21 @@ def build_world(scene, seed: int = 0, with_pieces: bool = True, spacing: float |
     packing = build_packing(scene, seed, with_pieces, spacing)
     material, solver = material or scene.material, solver or scene.solver
     anchored = scene.anchored(packing.positions)
-    world = World(packing, material, solver, kinematic=anchored, crush=scene.crush, seed=seed)
+    dust = dust_grid_for(scene.dust, packing) if scene.dust.enabled else None
+    world = World(packing, material, solver, kinematic=anchored, crush=scene.crush, dust=dust, seed=seed)
     if scene.settle_time > 0.0:
         settle_in_place(world, packing, anchored, scene.settle_time)
     return Built(scene=scene, packing=packing, world=world)
+
+
+def dust_grid_for(config, packing):
+    """The dust domain: the object's bounds plus padding, from the ground up to config.height."""
+    from .dust import DustGrid
+    lo = packing.positions.min(0) - config.padding
+    hi = packing.positions.max(0) + config.padding
+    lo[1] = 0.0
+    hi[1] = max(hi[1], config.height)
+    return DustGrid(config, lo, hi)
 
 
 SETTLE_VERSION = 1
