@@ -104,9 +104,10 @@ def world_dust_size():
     return get_scene("pillar").crush.dust_size * (1 - 1e-5)
 
 
-def test_scene_without_crushing_allocates_no_debris(cpu):
+def test_scene_without_crushing_or_dust_allocates_neither(cpu):
     from scenes import get_scene
     from ti_sim.build import build_world
     world = build_world(get_scene("drop"), with_pieces=False).world
     assert not world.crushing and not hasattr(world, "debris"), "drop must not allocate a debris pool"
+    assert world.dust is None and not world.has_dust, "drop must not allocate a dust grid or compile its stage"
     assert world.stats().debris_alive == 0
