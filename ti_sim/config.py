@@ -192,8 +192,9 @@ class DustConfig:
     allocated and no dust stage is compiled."""
 
     enabled: bool = False
-    resolution: int = 64
-    """Cells along the longest side of the dust domain (cubic cells)."""
+    resolution: int = 32
+    """Cells along the longest side of the dust domain (cubic cells). 32 on the CPU: a frame
+    costs ~45 ms there at 32^3 and ~190 ms at 64^3 (bench dust)."""
     padding: float = 1.5
     """Margin around the object's bounds, m, on each side (the ground is the bottom)."""
     height: float = 4.0

@@ -284,8 +284,8 @@ class DustGrid:
     def mark_solids(self, world):
         """Mark cells whose centre lies inside an element's or an active projectile's sphere
         as solid, with the mean velocity of the bodies covering it. `world` is a ti.template
-        argument: the same World object never recompiles. Bodies smaller than a cell that
-        cover no cell centre do not block the air."""
+        argument: the same World object never recompiles. Crushed elements (world.alive == 0)
+        are skipped; bodies smaller than a cell that cover no cell centre do not block the air."""
         self._clear_solids()
         self._mark_solids(world)
         self._average_solid_velocity()
@@ -361,7 +361,11 @@ class DustGrid:
     @ti.kernel
     def _mark_solids(self, world: ti.template()):
         for i in range(world.n_elements):
-            self._cover_sphere(world.position(i), world.radius[i], world.v[i])
+            covers = True
+            if ti.static(hasattr(world, "alive")):  # crushed elements no longer block the air
+                covers = world.alive[i] != 0
+            if covers:
+                self._cover_sphere(world.position(i), world.radius[i], world.v[i])
         for p in range(world.n_projectiles):
             if world.proj_active[p] != 0:
                 self._cover_sphere(world.proj_x[p], world.proj_radius[p], world.proj_v[p])
