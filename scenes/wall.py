@@ -2,7 +2,7 @@
 import trimesh
 
 from scenes.base import Scene
-from ti_sim.config import CrushConfig, MaterialConfig, Projectile
+from ti_sim.config import CrushConfig, DustConfig, MaterialConfig, Projectile
 
 WIDTH, HEIGHT, THICKNESS = 4.0, 2.5, 0.3
 
@@ -25,6 +25,7 @@ SCENE = Scene(
                             twist_angle_limit=0.04, restitution=0.3, friction=0.6),
     # only the elements the ball hammers crush (a few dozen); the rest breaks by its bonds
     crush=CrushConfig(enabled=True, surface_energy=4.0),
+    dust=DustConfig(enabled=True),
     projectiles=(Projectile(position=(0.3, 1.2, -1.5), velocity=(0.0, 0.3, 8.0), radius=0.4,
                             time=0.05),),
     anchor_below=0.1,
