@@ -1,0 +1,449 @@
+"""Dust volume renderer (DESIGN.md section 5 "Dust", seed section 4).
+
+Composites the DustGrid's density over the rasterizer's image in place, using the
+rasterizer's depth buffer as the opaque depth.
+
+Bricks. The grid is tiled into brick^3 blocks of cells. Every frame one kernel computes each
+brick's max cell density (`brick_max`) and its *dilated* occupancy (`brick_occupied`): the
+max over the brick's cells plus a one-cell ring, because the trilinear reconstruction of a
+cell reaches up to the neighbouring cell centres. Bricks with max > threshold count as
+non-empty (`bricks_nonempty`); their bounding box (dilated by one cell, clamped to the grid)
+is the hull.
+
+Hull marcher (method="hull"). Per pixel the view ray (exactly the rasterizer's: pixel
+centre (i + 0.5) / W, (j + 0.5) / H, right * sx * tan_x + up * sy * tan_y + forward) is
+intersected with the hull box and clipped to the opaque depth (raster.depth is the *view
+depth along the forward axis*, so the ray parameter along the unit direction is
+depth * |forward + ...|). Inside [t_enter, t_exit] a 3D DDA walks the bricks; each run of
+consecutive occupied bricks is one segment, sampled with n = ceil(len / target_step) equal
+steps of len / n (midpoint samples, or a deterministic hashed per-pixel offset with
+jitter=True), so the samples always fit the segment exactly: no slice bands and no
+aliasing where the dust meets geometry. Early ray termination when T < min_transmittance.
+
+Slice baseline (method="slices"). `slices` view-aligned planes at fixed spacing across the
+grid's bounding box in view depth, each sampled per pixel at its depth and composited back
+to front with a hard depth test (a slice at or behind the opaque depth contributes nothing):
+the Cullip-Neumann method the seed improves on. Same lighting.
+
+Lighting (both methods). Single scattering from a directional key light (`light_dir` points
+from the scene towards the light, as Rasterizer.set_light) with the dust's own shadowing:
+each frame a kernel marches from every cell centre towards the light through the grid (step
+one cell) and stores the light transmittance per cell (`light_transmittance`); samples read
+it trilinearly. Henyey-Greenstein phase (normalised so that the isotropic phase is 1), plus
+an ambient term. A sample segment of optical depth dtau = sigma_t * rho * ds adds
+T * (1 - exp(-dtau)) * albedo * colour * (I * T_light * phase + ambient) and multiplies T by
+exp(-dtau). The image is converted sRGB -> linear, composited as bg * T + L, and converted
+back; pixels whose ray touches no dust are not written at all.
+
+Not implemented: the spotlight with shadow-map light shafts (seed section 4, last part).
+"""
+
+import dataclasses
+import math
+
+import numpy as np
+import taichi as ti
+
+f32, i32 = ti.f32, ti.i32
+vec3 = ti.types.vector(3, f32)
+ivec3 = ti.types.vector(3, i32)
+
+INF_DEPTH = 1e30
+BIG = 1e30
+
+
+@dataclasses.dataclass(frozen=True)
+class VolumeConfig:
+    dust_color: tuple = (0.62, 0.57, 0.50)
+    """Linear RGB albedo tint of the dust."""
+    density_scale: float = 1.0
+    """Multiplier on the grid density (kg/m^3) before rendering."""
+    extinction: float = 2.0
+    """Mass extinction coefficient sigma_t, m^2/kg (optical depth = sigma_t * rho * ds)."""
+    albedo: float = 0.8
+    g: float = 0.3
+    """Henyey-Greenstein asymmetry parameter (0 isotropic, > 0 forward scattering)."""
+    ambient: float = 0.35
+    light_intensity: float = 1.8
+    target_step: float = 0.5
+    """Hull marcher step, in cells, when render() gets no `samples`."""
+    slices: int = 64
+    """Slice count of the slice renderer when render() gets no `samples`."""
+    threshold: float = 1e-6
+    """A brick is empty when its max density (after density_scale) is at most this."""
+    min_transmittance: float = 0.01
+    """Early ray termination."""
+
+
+@ti.func
+def _srgb_to_linear(c):
+    out = vec3(0.0)
+    for k in ti.static(range(3)):
+        x = ti.min(ti.max(c[k], 0.0), 1.0)
+        out[k] = ti.select(x <= 0.04045, x / 12.92, ti.pow((x + 0.055) / 1.055, 2.4))
+    return out
+
+
+@ti.func
+def _linear_to_srgb(c):
+    out = vec3(0.0)
+    for k in ti.static(range(3)):
+        x = ti.min(ti.max(c[k], 0.0), 1.0)
+        out[k] = ti.select(x <= 0.0031308, 12.92 * x, 1.055 * ti.pow(x, 1.0 / 2.4) - 0.055)
+    return out
+
+
+@ti.func
+def _hash01(x: i32, y: i32, z: i32) -> f32:
+    h = ti.cast(x * 73856093 ^ y * 19349663 ^ z * 83492791, ti.u32)
+    h ^= h >> 16
+    h *= ti.cast(0x7FEB352D, ti.u32)
+    h ^= h >> 15
+    h *= ti.cast(0x68E31DA5, ti.u32)
+    h ^= h >> 16
+    return ti.cast(h >> 8, f32) * (1.0 / 16777216.0)
+
+
+@ti.func
+def _inside(c, size):
+    return c[0] >= 0 and c[1] >= 0 and c[2] >= 0 and c[0] < size[0] and c[1] < size[1] \
+        and c[2] < size[2]
+
+
+@ti.func
+def _ray_box(o, d, lo, hi):
+    """Slab test; returns (t_near, t_far), empty when t_near >= t_far."""
+    t0, t1 = -BIG, BIG
+    for a in ti.static(range(3)):
+        if ti.abs(d[a]) < 1e-12:
+            if o[a] < lo[a] or o[a] > hi[a]:
+                t0, t1 = BIG, -BIG
+        else:
+            inv = 1.0 / d[a]
+            ta = (lo[a] - o[a]) * inv
+            tb = (hi[a] - o[a]) * inv
+            t0 = ti.max(t0, ti.min(ta, tb))
+            t1 = ti.min(t1, ti.max(ta, tb))
+    return t0, t1
+
+
+@ti.data_oriented
+class VolumeRenderer:
+    """Dust renderer for one DustGrid at image resolution `res` (W, H).
+
+    method: "hull" (brick hull marcher) or "slices" (view-aligned slice baseline).
+    After render(): `transmittance` (W, H) per-pixel transmittance of the dust in front of
+    the opaque depth, `radiance` (W, H) linear in-scattered light; counters
+    `bricks_nonempty`, `pixels_marched`, `samples_taken` (0-D i32 fields, read with
+    counters())."""
+
+    def __init__(self, res, grid, brick: int = 8, method: str = "hull", config=None):
+        if method not in ("hull", "slices"):
+            raise ValueError(f"method must be 'hull' or 'slices', got {method!r}")
+        self.res = (int(res[0]), int(res[1]))
+        self.grid = grid
+        self.brick = int(brick)
+        self.method = method
+        self.config = config if config is not None else VolumeConfig()
+        self.h = float(grid.h)
+        self.dims = tuple(int(d) for d in grid.dims)
+        self.lower = tuple(float(x) for x in grid.lower)
+        self.upper = tuple(self.lower[a] + self.dims[a] * self.h for a in range(3))
+        self.nbricks = tuple(-(-d // self.brick) for d in self.dims)
+        self.frame = 0
+        w, h = self.res
+        self.transmittance = ti.field(f32, (w, h))
+        self.radiance = ti.Vector.field(3, f32, (w, h))
+        self.brick_max = ti.field(f32, self.nbricks)
+        self.brick_occupied = ti.field(i32, self.nbricks)
+        self.light_transmittance = ti.field(f32, self.dims)
+        self.hull_lo = ti.Vector.field(3, i32, ())   # brick index range of non-empty bricks
+        self.hull_hi = ti.Vector.field(3, i32, ())
+        self.bricks_nonempty = ti.field(i32, ())
+        self.pixels_marched = ti.field(i32, ())
+        self.samples_taken = ti.field(i32, ())
+
+    # ---------------------------------------------------------------- helpers
+    @ti.func
+    def _lower(self):
+        return vec3(ti.static(self.lower[0]), ti.static(self.lower[1]), ti.static(self.lower[2]))
+
+    @ti.func
+    def _upper(self):
+        return vec3(ti.static(self.upper[0]), ti.static(self.upper[1]), ti.static(self.upper[2]))
+
+    @ti.func
+    def _density(self, p):
+        return ti.static(self.config.density_scale) * self.grid.density_at(p)
+
+    @ti.func
+    def _light_at(self, p):
+        """Trilinear light transmittance at p (clamped to the cell-centre samples)."""
+        g = (p - self._lower()) * ti.static(1.0 / self.h) - 0.5
+        size = ivec3(ti.static(self.dims[0]), ti.static(self.dims[1]), ti.static(self.dims[2]))
+        g = ti.math.clamp(g, 0.0, ti.cast(size - 1, f32))
+        base = ti.math.clamp(ti.cast(ti.floor(g), i32), 0, ti.max(size - 2, 0))
+        f = g - ti.cast(base, f32)
+        v = 0.0
+        for o in ti.static(ti.grouped(ti.ndrange(2, 2, 2))):
+            idx = ti.min(base + o, size - 1)
+            w = 1.0
+            for a in ti.static(range(3)):
+                w *= f[a] if o[a] == 1 else 1.0 - f[a]
+            v += w * self.light_transmittance[idx]
+        return v
+
+    @ti.func
+    def _source(self, p, cos_theta):
+        """In-scattered radiance per unit opacity at p (linear RGB)."""
+        g = ti.static(self.config.g)
+        denom = 1.0 + g * g - 2.0 * g * cos_theta
+        phase = (1.0 - g * g) / (denom * ti.sqrt(denom))  # 4 pi * HG
+        c = ti.static(self.config.dust_color)
+        col = vec3(c[0], c[1], c[2])
+        lit = ti.static(self.config.light_intensity) * self._light_at(p) * phase \
+            + ti.static(self.config.ambient)
+        return ti.static(self.config.albedo) * lit * col
+
+    # ---------------------------------------------------------------- per-frame grid passes
+    @ti.kernel
+    def _bricks(self):
+        self.bricks_nonempty[None] = 0
+        self.pixels_marched[None] = 0
+        self.samples_taken[None] = 0
+        self.hull_lo[None] = ivec3(1 << 30)
+        self.hull_hi[None] = ivec3(-1)
+        B = ti.static(self.brick)
+        size = ivec3(ti.static(self.dims[0]), ti.static(self.dims[1]), ti.static(self.dims[2]))
+        for b in ti.grouped(self.brick_max):
+            own = 0.0
+            ring = 0.0
+            for o in ti.grouped(ti.ndrange(B + 2, B + 2, B + 2)):
+                c = b * B + o - 1
+                if _inside(c, size):
+                    v = ti.static(self.config.density_scale) * self.grid.density[c]
+                    ring = ti.max(ring, v)
+                    if _inside(o - 1, ivec3(B)):
+                        own = ti.max(own, v)
+            self.brick_max[b] = own
+            self.brick_occupied[b] = 1 if ring > ti.static(self.config.threshold) else 0
+            if own > ti.static(self.config.threshold):
+                ti.atomic_add(self.bricks_nonempty[None], 1)
+                for a in ti.static(range(3)):
+                    ti.atomic_min(self.hull_lo[None][a], b[a])
+                    ti.atomic_max(self.hull_hi[None][a], b[a])
+
+    @ti.kernel
+    def _light(self, l: vec3):
+        h = ti.static(self.h)
+        sig = ti.static(self.config.extinction)
+        for I in ti.grouped(self.light_transmittance):
+            p0 = self.grid._cell_centre(I)
+            t0, t1 = _ray_box(p0, l, self._lower(), self._upper())
+            n = ti.cast(ti.ceil(ti.max(t1, 0.0) / h), i32)
+            ds = ti.max(t1, 0.0) / ti.max(n, 1)
+            tau = 0.0
+            for k in range(n):
+                tau += self._density(p0 + l * ((k + 0.5) * ds)) * ds
+            self.light_transmittance[I] = ti.exp(-sig * tau)
+
+    # ---------------------------------------------------------------- camera rays
+    @ti.func
+    def _ray(self, px, py, fwd, right, up, tan_x, tan_y):
+        sx = (px + 0.5) / ti.static(self.res[0]) * 2.0 - 1.0
+        sy = (py + 0.5) / ti.static(self.res[1]) * 2.0 - 1.0
+        ray = fwd + right * (sx * tan_x) + up * (sy * tan_y)   # unit forward component
+        ray_len = ray.norm()
+        return ray / ray_len, ray_len
+
+    @ti.func
+    def _composite(self, image: ti.template(), px, py, T, L):
+        bg = _srgb_to_linear(image[px, py])
+        image[px, py] = _linear_to_srgb(bg * T + L)
+
+    @ti.kernel
+    def _march_hull(self, image: ti.template(), depth: ti.template(), eye: vec3, fwd: vec3,
+                    right: vec3, up: vec3, tan_x: f32, tan_y: f32, l: vec3, target: f32,
+                    jitter: i32, frame: i32):
+        B = ti.static(self.brick)
+        bw = ti.static(self.brick * self.h)
+        h = ti.static(self.h)
+        sig = ti.static(self.config.extinction)
+        t_min = ti.static(self.config.min_transmittance)
+        nb = ivec3(ti.static(self.nbricks[0]), ti.static(self.nbricks[1]),
+                   ti.static(self.nbricks[2]))
+        lo_b = self.hull_lo[None]
+        hi_b = self.hull_hi[None]
+        box_lo = ti.max(self._lower() + (ti.cast(lo_b * B, f32) - 1.0) * h, self._lower())
+        box_hi = ti.min(self._lower() + (ti.cast((hi_b + 1) * B, f32) + 1.0) * h, self._upper())
+        for px, py in self.transmittance:
+            d, ray_len = self._ray(px, py, fwd, right, up, tan_x, tan_y)
+            T = 1.0
+            L = vec3(0.0)
+            count = 0
+            t_enter, t_exit = _ray_box(eye, d, box_lo, box_hi)
+            t_enter = ti.max(t_enter, 0.0)
+            z = depth[px, py]
+            if z < 0.5 * INF_DEPTH:
+                t_exit = ti.min(t_exit, z * ray_len)
+            if t_enter < t_exit:
+                cos_theta = d.dot(l)
+                u = 0.5
+                if jitter != 0:
+                    u = _hash01(px, py, frame)
+                # DDA over bricks
+                p = eye + d * (t_enter + 1e-5 * bw)
+                cell = ti.math.clamp(ti.cast(ti.floor((p - self._lower()) / bw), i32), 0, nb - 1)
+                step = ivec3(0)
+                t_max = vec3(BIG)
+                t_delta = vec3(BIG)
+                for a in ti.static(range(3)):
+                    if d[a] > 1e-12:
+                        step[a] = 1
+                        t_max[a] = (self._lower()[a] + (cell[a] + 1) * bw - eye[a]) / d[a]
+                        t_delta[a] = bw / d[a]
+                    elif d[a] < -1e-12:
+                        step[a] = -1
+                        t_max[a] = (self._lower()[a] + cell[a] * bw - eye[a]) / d[a]
+                        t_delta[a] = -bw / d[a]
+                t = t_enter
+                run_start = -1.0
+                force_last = False
+                while True:
+                    t_next = ti.min(ti.min(t_max[0], t_max[1]), t_max[2])
+                    last = t_next >= t_exit or force_last
+                    if last:
+                        t_next = t_exit
+                    occ = self.brick_occupied[cell] != 0
+                    if occ and run_start < 0.0:
+                        run_start = t
+                    if run_start >= 0.0 and ((not occ) or last):
+                        seg_end = t_next if occ else t
+                        length = seg_end - run_start
+                        if length > 0.0:
+                            n = ti.max(1, ti.cast(ti.ceil(length / target - 1e-4), i32))
+                            ds = length / n
+                            k = 0
+                            while k < n and T >= t_min:
+                                q = eye + d * (run_start + (k + u) * ds)
+                                rho = self._density(q)
+                                count += 1
+                                if rho > 0.0:
+                                    a_ = 1.0 - ti.exp(-sig * rho * ds)
+                                    L += T * a_ * self._source(q, cos_theta)
+                                    T *= 1.0 - a_
+                                k += 1
+                        run_start = -1.0
+                    if last or T < t_min:
+                        break
+                    # advance to the next brick
+                    t = t_next
+                    axis = 0
+                    if t_max[1] < t_max[axis]:
+                        axis = 1
+                    if t_max[2] < t_max[axis]:
+                        axis = 2
+                    cell[axis] += step[axis]
+                    t_max[axis] += t_delta[axis]
+                    if cell[axis] < 0 or cell[axis] >= nb[axis]:
+                        # left the brick grid before t_exit (round-off): last piece
+                        cell[axis] -= step[axis]
+                        force_last = True
+                ti.atomic_add(self.pixels_marched[None], 1)
+                ti.atomic_add(self.samples_taken[None], count)
+                self._composite(image, px, py, T, L)
+            self.transmittance[px, py] = T
+            self.radiance[px, py] = L
+
+    @ti.kernel
+    def _march_slices(self, image: ti.template(), depth: ti.template(), eye: vec3, fwd: vec3,
+                      right: vec3, up: vec3, tan_x: f32, tan_y: f32, l: vec3, n: i32,
+                      z0: f32, z1: f32):
+        sig = ti.static(self.config.extinction)
+        dz = (z1 - z0) / n
+        lo = self._lower()
+        hi = self._upper()
+        for px, py in self.transmittance:
+            d, ray_len = self._ray(px, py, fwd, right, up, tan_x, tan_y)
+            ray = d * ray_len
+            cos_theta = d.dot(l)
+            zo = depth[px, py]
+            T = 1.0
+            L = vec3(0.0)
+            count = 0
+            for j in range(n):
+                k = n - 1 - j                        # back to front
+                z = z0 + (k + 0.5) * dz
+                if z < zo and z > 0.0:              # hard depth test
+                    q = eye + ray * z
+                    if q[0] >= lo[0] and q[1] >= lo[1] and q[2] >= lo[2] and \
+                            q[0] <= hi[0] and q[1] <= hi[1] and q[2] <= hi[2]:
+                        count += 1
+                        rho = self._density(q)
+                        if rho > 0.0:
+                            a_ = 1.0 - ti.exp(-sig * rho * dz * ray_len)
+                            L = L * (1.0 - a_) + a_ * self._source(q, cos_theta)
+                            T *= 1.0 - a_
+            if count > 0:
+                ti.atomic_add(self.pixels_marched[None], 1)
+                ti.atomic_add(self.samples_taken[None], count)
+                self._composite(image, px, py, T, L)
+            self.transmittance[px, py] = T
+            self.radiance[px, py] = L
+
+    @ti.kernel
+    def _clear(self):
+        for px, py in self.transmittance:
+            self.transmittance[px, py] = 1.0
+            self.radiance[px, py] = vec3(0.0)
+
+    # ---------------------------------------------------------------- host API
+    def counters(self) -> dict:
+        return {"bricks_nonempty": int(self.bricks_nonempty[None]),
+                "pixels_marched": int(self.pixels_marched[None]),
+                "samples_taken": int(self.samples_taken[None])}
+
+    def grid_diagonal(self) -> float:
+        return float(np.linalg.norm(np.subtract(self.upper, self.lower)))
+
+    def render(self, camera, raster, samples=None, light_dir=(0.45, 0.85, 0.3), jitter=False):
+        """Composite the dust over raster.image in place (raster.depth = opaque view depth).
+
+        samples: hull: samples per grid diagonal (target step = diagonal / samples; default
+        config.target_step cells); slices: the slice count (default config.slices).
+        light_dir points towards the key light. jitter: hashed per-pixel sample offset
+        (deterministic per frame) instead of midpoints (hull only)."""
+        if tuple(raster.image.shape) != self.res:
+            raise ValueError(f"raster resolution {raster.image.shape} != {self.res}")
+        self.frame += 1
+        self._bricks()
+        eye, fwd, right, up = camera.basis()
+        tan_y = float(camera.tan_half_fov())
+        tan_x = tan_y * self.res[0] / self.res[1]
+        l = np.asarray(light_dir, np.float64)
+        l = (l / np.linalg.norm(l)).astype(np.float32)
+        if int(self.bricks_nonempty[None]) == 0:
+            self._clear()
+            return
+        self._light(vec3(*l))
+        args = (raster.image, raster.depth, vec3(*eye), vec3(*fwd), vec3(*right), vec3(*up),
+                tan_x, tan_y, vec3(*l))
+        if self.method == "hull":
+            if samples is None:
+                target = self.config.target_step * self.h
+            else:
+                target = self.grid_diagonal() / max(1, int(samples))
+            self._march_hull(*args, float(target), int(bool(jitter)), self.frame)
+        else:
+            n = int(samples) if samples is not None else int(self.config.slices)
+            corners = np.array([[self.lower[0] if i & 1 == 0 else self.upper[0],
+                                 self.lower[1] if i & 2 == 0 else self.upper[1],
+                                 self.lower[2] if i & 4 == 0 else self.upper[2]]
+                                for i in range(8)])
+            zs = (corners - eye.astype(np.float64)) @ fwd.astype(np.float64)
+            z0 = max(float(zs.min()), 1e-3)
+            z1 = float(zs.max())
+            if z1 <= z0:
+                self._clear()
+                return
+            self._march_slices(*args, max(1, n), z0, z1)
