@@ -232,7 +232,7 @@ def build_parser():
     sub.add_parser("scenes", help="list the scenes")
 
     bench = sub.add_parser("bench", help="benchmarks (results in bench/results/)")
-    bench.add_argument("suite", choices=("sim", "dust", "debris"), help="which benchmark")
+    bench.add_argument("suite", choices=("sim", "dust", "debris", "volume"), help="which benchmark")
     bench.add_argument("--arch", default="cpu", choices=ARCHS)
     bench.add_argument("--sizes", default="1000,4000,16000,64000", help="element counts")
     bench.add_argument("--repeats", type=positive_int, default=5)

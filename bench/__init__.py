@@ -5,7 +5,7 @@ format of shared/CONTRACTS.md. Suites run their measurements in fresh subprocess
 this module imports nothing heavy.
 """
 
-SUITES = ("sim", "dust", "debris")
+SUITES = ("sim", "dust", "debris", "volume")
 
 
 def run_suite(name: str, args) -> int:
@@ -16,6 +16,9 @@ def run_suite(name: str, args) -> int:
     if name == "debris":
         from bench import debris
         return debris.run(args)
+    if name == "volume":
+        from bench import volume
+        return volume.run(args)
     if name == "dust":
         from bench import dust
         return dust.run(args)

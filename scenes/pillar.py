@@ -20,7 +20,7 @@ SCENE = Scene(
                             shear_strain_limit=8.0e-3, bending_angle_limit=0.04,
                             twist_angle_limit=0.05, restitution=0.3, friction=0.6),
     # crushing needs compression far beyond the tensile limits: it happens where the ball lands
-    crush=CrushConfig(enabled=True, surface_energy=1.0, distribution_modulus=0.8, dust_size=0.012),
+    crush=CrushConfig(enabled=True, surface_energy=1.0, distribution_modulus=0.8, dust_size=0.006),
     dust=DustConfig(enabled=True),
     projectiles=(Projectile(position=(0.0, 1.2, -1.2), velocity=(0.0, 0.0, 22.0), radius=0.25,
                             time=0.02),),

@@ -77,16 +77,23 @@ def pillar_run():
         records.append(world.stats())
     debris = {name: getattr(world.debris, name).to_numpy()[:records[-1].debris_alive]
               for name in ("x", "v", "state", "mass", "size")}
+    debris["element_mass"] = world.mass.to_numpy().astype(np.float64)[world.alive.to_numpy() == 1].sum()
+    debris["dust_mass"] = float(world.mass_to_dust[None])
     yield world, records, debris
     ti.reset()
 
 
 def test_mass_is_conserved_through_crushing(pillar_run):
-    world, records, _ = pillar_run
+    world, records, debris = pillar_run
     assert records[-1].elements_crushed > 0, "the pillar scene must crush elements"
+    # exact ledger, summed in float64 on the host: every piece's float32 mass counted
+    total = debris["element_mass"] + debris["mass"].astype(np.float64).sum() + debris["dust_mass"]
+    assert total == pytest.approx(world.total_mass, rel=1e-6), \
+        f"elements + debris + dust = {total} kg, object {world.total_mass} kg"
+    # the per-frame --stats figures are float32 reductions over up to ~1e5 pieces
     for r in records:
-        total = r.mass_elements + r.mass_debris + r.mass_dust
-        assert total == pytest.approx(world.total_mass, rel=2e-6), \
+        frame_total = r.mass_elements + r.mass_debris + r.mass_dust
+        assert frame_total == pytest.approx(world.total_mass, rel=1e-5), \
             f"t = {r.t:.3f}: elements {r.mass_elements} + debris {r.mass_debris} + dust {r.mass_dust} != {world.total_mass} kg"
 
 

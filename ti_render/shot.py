@@ -15,6 +15,10 @@ from ti_sim.config import Projectile
 from .camera import Camera
 from .fragments import FragmentMesh
 from .raster import Rasterizer
+from .volume import VolumeConfig, VolumeRenderer
+
+DUST_LOOK = VolumeConfig(extinction=0.5)
+"""Scenes' dust: thinner than the volume renderer's test default, so the action shows."""
 
 STAGE_NAMES = ("sim", "dust", "raster", "volume", "composite")
 DEBRIS_TRIANGLES = 60_000
@@ -37,6 +41,9 @@ class Shot:
         centre[1] = 0.5 * hi[1]
         self.raster.set_shadow_bounds(centre, 0.75 * float(np.linalg.norm(hi - lo)) + 2.0)
         self.camera = self.home_camera()
+        self.volume = None
+        if self.world.dust is not None:
+            self.volume = VolumeRenderer(self.res, self.world.dust, config=DUST_LOOK)
         self.schedule = ProjectileSchedule(scene.projectiles)
         self.frame_index = 0
         self.last_substeps = 0
@@ -88,6 +95,11 @@ class Shot:
                            w.proj_x, w.proj_radius, w.n_projectiles)
         ti.sync()
         self.ms["raster"] = 1e3 * (time.perf_counter() - start)
+        if self.volume is not None and self.world.dust.has_dust():
+            start = time.perf_counter()
+            self.volume.render(self.camera, self.raster, light_dir=tuple(self.raster._light_direction))
+            ti.sync()
+            self.ms["volume"] = 1e3 * (time.perf_counter() - start)
 
     def frame(self):
         self.step()

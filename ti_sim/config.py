@@ -203,12 +203,12 @@ class DustConfig:
     """Iterations of the pressure solver per frame."""
     pressure_solver: str = "rbgs"
     """'jacobi' or 'rbgs' (red-black Gauss-Seidel)."""
-    buoyancy: float = 0.5
+    buoyancy: float = 0.05
     """Upward acceleration per unit dust density over the ambient, m/s^2 per (kg/m^3); dust is
     heavier than air, so this is usually small or negative; warm dust rises."""
     vorticity: float = 2.0
     """Vorticity confinement strength epsilon (dimensionless, in cell units)."""
-    dissipation: float = 0.05
+    dissipation: float = 0.2
     """Dust density lost per second as a fraction (settling out of the air), 1/s."""
     velocity_damping: float = 0.1
     """Air velocity lost per second as a fraction, 1/s."""
