@@ -118,3 +118,61 @@ def test_scene_without_crushing_or_dust_allocates_neither(cpu):
     assert not world.crushing and not hasattr(world, "debris"), "drop must not allocate a debris pool"
     assert world.dust is None and not world.has_dust, "drop must not allocate a dust grid or compile its stage"
     assert world.stats().debris_alive == 0
+
+
+def test_full_debris_pool_sends_the_rest_to_dust_and_keeps_mass(cpu):
+    import dataclasses
+    from scenes import get_scene
+    from ti_sim.build import ProjectileSchedule, build_world
+    base = get_scene("pillar")
+    scene = dataclasses.replace(base, crush=dataclasses.replace(base.crush, debris_capacity=500),
+                                dust=dataclasses.replace(base.dust, enabled=False))
+    world = build_world(scene, with_pieces=False).world
+    schedule = ProjectileSchedule(scene.projectiles)
+    for _ in range(5):
+        schedule.due(world, world.time + 1 / 30)
+        world.advance(1 / 30)
+    s = world.stats()
+    assert s.debris_alive == 500 and s.debris_overflow > 0, f"pool of 500 should overflow: {s}"
+    mass = world.mass.to_numpy().astype(np.float64)[world.alive.to_numpy() == 1].sum()
+    debris = world.debris.mass.to_numpy().astype(np.float64)[:500].sum()
+    total = mass + debris + float(world.mass_to_dust[None])
+    assert total == pytest.approx(world.total_mass, rel=1e-6), f"ledger {total} kg vs {world.total_mass} kg"
+
+
+def test_debris_never_sinks_and_sleepers_stay_put_over_1000_frames(cpu):
+    """Debris thrown down hard at the ground and at a standing wall, 1,000 frames of debris
+    steps (the elements stay at rest): no piece ends below the ground, sleepers do not move."""
+    import dataclasses
+    from scenes import get_scene
+    from ti_sim import world as worldlib
+    from ti_sim.build import build_world
+    from ti_sim.config import CrushConfig
+    scene = dataclasses.replace(get_scene("wall"), crush=CrushConfig(enabled=True, debris_capacity=5000),
+                                dust=dataclasses.replace(get_scene("wall").dust, enabled=False))
+    world = build_world(scene, with_pieces=False).world
+    pool, n = world.debris, 5000
+    rng = np.random.default_rng(1)
+    x = rng.uniform((-2.5, 0.2, -1.0), (2.5, 3.0, 1.0), (n, 3)).astype(np.float32)
+    v = rng.normal((0, -8, 0), 6, (n, 3)).astype(np.float32)
+    for name, value in (("x", x), ("v", v), ("q", np.tile(np.float32([1, 0, 0, 0]), (n, 1))),
+                        ("spin", np.zeros((n, 3), np.float32)), ("size", np.full(n, 0.02, np.float32)),
+                        ("mass", np.full(n, 0.01, np.float32)), ("parent", np.zeros(n, np.int32)),
+                        ("state", np.ones(n, np.int32)), ("still", np.zeros(n, np.int32))):
+        getattr(pool, name).from_numpy(value)
+    pool.count[None] = n
+    world.substep(world.dt_max, 0.0, 0.0)  # grid and neighbour lists
+    debris_stage = world._stage_kernels[worldlib.STAGES.index("debris")]
+    frame = 1.0 / 30.0
+    asleep_at = None
+    for step in range(1000 * 4):  # 4 debris steps per frame of 1/30 s
+        debris_stage(world.dt_max, 0.0, frame / 4)
+        if step == 3000:
+            state = pool.state.to_numpy()
+            asleep_at = (state == 2, pool.x.to_numpy().copy())
+    y = pool.x.to_numpy()[:, 1]
+    assert y.min() >= 0.0, f"{int((y < 0).sum())} pieces below the ground (lowest {y.min():.4f} m)"
+    asleep, where = asleep_at
+    assert asleep.sum() > n // 2, f"most pieces should sleep on the ground by then ({asleep.sum()} of {n})"
+    still_asleep = asleep & (pool.state.to_numpy() == 2)
+    assert np.array_equal(pool.x.to_numpy()[still_asleep], where[still_asleep]), "a sleeping piece moved"

@@ -657,7 +657,7 @@ class World:
             else:
                 offset = vec3(crushing.hash_uniform(i, k, self.seed + 1), crushing.hash_uniform(i, k, self.seed + 2),
                               crushing.hash_uniform(i, k, self.seed + 3)) * 2.0 - 1.0
-                offset *= 0.7 * ri
+                offset *= 0.7 * ri / ti.max(1.0, offset.norm())  # inside the element's sphere
                 spin = wi + 10.0 * (vec3(crushing.hash_uniform(i, k, self.seed + 4),
                                          crushing.hash_uniform(i, k, self.seed + 5),
                                          crushing.hash_uniform(i, k, self.seed + 6)) - 0.5)
