@@ -33,6 +33,7 @@ def test_two_sphere_collision_reproduces_restitution(arch, restitution):
     run(world, int(0.2 / dt), dt)
     v = world.state()["v"]
     measured = (v[1, 0] - v[0, 0]) / 2.0
+    print(f"restitution {restitution}: measured {measured:.4f}")
     assert measured == pytest.approx(restitution, rel=0.02), \
         f"restitution {measured:.4f} vs configured {restitution} (2% allowed)"
 
@@ -68,6 +69,7 @@ def test_bar_axial_wave_speed(arch):
     c0, t0 = pulse_centre(), world.time
     run(world, steps)
     measured = (pulse_centre() - c0) / (world.time - t0)
+    print(f"wave speed {measured:.2f} m/s, closed form {speed_closed_form:.2f} m/s")
     assert measured == pytest.approx(speed_closed_form, rel=0.05), \
         f"wave speed {measured:.2f} m/s vs sqrt(k L / m') = {speed_closed_form:.2f} m/s (5% allowed)"
 
@@ -106,6 +108,7 @@ def test_energy_drift_and_momentum_without_damping(arch):
         st = world.stats()
         worst = max(worst, abs(st.kinetic_energy + st.elastic_energy - e0) / e0)
     p1, l1 = momenta()
+    print(f"energy drift {worst:.4%} over 10,000 substeps; momentum {p0} -> {p1}")
     assert worst < 0.005, f"total energy drifted by {worst:.3%} over 10,000 substeps (0.5% allowed)"
     assert np.allclose(p1, p0, rtol=1e-4, atol=1e-7 * mass), f"linear momentum {p0} -> {p1}"
     assert np.allclose(l1, l0, rtol=1e-3, atol=1e-6 * mass), f"angular momentum {l0} -> {l1}"
@@ -144,6 +147,7 @@ def test_bar_pulled_apart_breaks_at_stretch_limit(arch):
     log = world.break_log()
     assert len(log["time"]) >= 1 and log["mode"][0] == "tension", f"no tension break: {log['mode'][:3]}"
     strain_at_break = 2 * speed * float(log["time"][0]) / length
+    print(f"first break strain {strain_at_break:.6f}, limit {limit}")
     assert strain_at_break == pytest.approx(limit, rel=0.02), \
         f"first break at strain {strain_at_break:.5f}, limit {limit} (2% allowed)"
 
@@ -166,6 +170,7 @@ def test_rotated_bond_breaks_in_its_mode(arch, mode, axis):
     assert log["mode"] == [mode], f"expected one {mode} break, got {log['mode']}"
     expected = limit if mode == "bending" else 1.5 * limit
     angle_at_break = 2 * rate * float(log["time"][0])
+    print(f"{mode} break at {angle_at_break:.5f} rad")
     assert angle_at_break == pytest.approx(expected, rel=0.02), \
         f"{mode} break at {angle_at_break:.4f} rad, limit {expected} rad"
 
@@ -220,6 +225,7 @@ def test_cantilever_tip_deflection_matches_euler_bernoulli(cpu):
     q = material.density * g * height * height
     inertia = height ** 4 / 12
     expected = q * x_tip ** 2 * (6 * length ** 2 - 4 * length * x_tip + x_tip ** 2) / (24 * material.youngs_modulus * inertia)
+    print(f"tip deflection {measured * 1e3:.3f} mm, Euler-Bernoulli {expected * 1e3:.3f} mm")
     tip_speed = float(np.abs(world.state()["v"][tip, 1]).max())
     assert tip_speed / omega_1 < 0.01 * expected, f"beam not at rest: tip moves at {tip_speed:.2e} m/s"
     assert measured == pytest.approx(expected, rel=0.10), \
