@@ -35,7 +35,10 @@ T * (1 - exp(-dtau)) * albedo * colour * (I * T_light * phase + ambient) and mul
 exp(-dtau). The image is converted sRGB -> linear, composited as bg * T + L, and converted
 back; pixels whose ray touches no dust are not written at all.
 
-Not implemented: the spotlight with shadow-map light shafts (seed section 4, last part).
+Spotlight (optional, render(..., spotlight=Spotlight)): light shafts from a spotlight's
+perspective shadow map with PCF over bilinearly interpolated occlusion values (see
+ti_render/spotlight.py), with the dust's self-shadowing towards the spot from a per-cell
+march (`spot_transmittance`, like `light_transmittance` but towards a point).
 """
 
 import dataclasses
@@ -157,6 +160,7 @@ class VolumeRenderer:
         self.brick_max = ti.field(f32, self.nbricks)
         self.brick_occupied = ti.field(i32, self.nbricks)
         self.light_transmittance = ti.field(f32, self.dims)
+        self.spot_transmittance = ti.field(f32, self.dims)   # dust's shadowing of the spot
         self.hull_lo = ti.Vector.field(3, i32, ())   # brick index range of non-empty bricks
         self.hull_hi = ti.Vector.field(3, i32, ())
         self.bricks_nonempty = ti.field(i32, ())
@@ -179,6 +183,10 @@ class VolumeRenderer:
     @ti.func
     def _light_at(self, p):
         """Trilinear light transmittance at p (clamped to the cell-centre samples)."""
+        return self._cell_lerp(self.light_transmittance, p)
+
+    @ti.func
+    def _cell_lerp(self, field: ti.template(), p):
         g = (p - self._lower()) * ti.static(1.0 / self.h) - 0.5
         size = ivec3(ti.static(self.dims[0]), ti.static(self.dims[1]), ti.static(self.dims[2]))
         g = ti.math.clamp(g, 0.0, ti.cast(size - 1, f32))
@@ -190,19 +198,29 @@ class VolumeRenderer:
             w = 1.0
             for a in ti.static(range(3)):
                 w *= f[a] if o[a] == 1 else 1.0 - f[a]
-            v += w * self.light_transmittance[idx]
+            v += w * field[idx]
         return v
 
     @ti.func
-    def _source(self, p, cos_theta):
-        """In-scattered radiance per unit opacity at p (linear RGB)."""
+    def _phase(self, cos_theta):
         g = ti.static(self.config.g)
         denom = 1.0 + g * g - 2.0 * g * cos_theta
-        phase = (1.0 - g * g) / (denom * ti.sqrt(denom))  # 4 pi * HG
+        return (1.0 - g * g) / (denom * ti.sqrt(denom))  # 4 pi * HG
+
+    @ti.func
+    def _source(self, p, cos_theta, d, spot: ti.template()):
+        """In-scattered radiance per unit opacity at p (linear RGB); d = unit view ray."""
+        phase = self._phase(cos_theta)
         c = ti.static(self.config.dust_color)
         col = vec3(c[0], c[1], c[2])
         lit = ti.static(self.config.light_intensity) * self._light_at(p) * phase \
             + ti.static(self.config.ambient)
+        if ti.static(not isinstance(spot, int)):
+            vis = spot.visibility(p)
+            if vis > 0.0:
+                ls = (spot.position_at() - p).normalized()
+                lit += spot.intensity_at() * vis * self._phase(d.dot(ls)) \
+                    * self._cell_lerp(self.spot_transmittance, p)
         return ti.static(self.config.albedo) * lit * col
 
     # ---------------------------------------------------------------- per-frame grid passes
@@ -247,6 +265,26 @@ class VolumeRenderer:
                 tau += self._density(p0 + l * ((k + 0.5) * ds)) * ds
             self.light_transmittance[I] = ti.exp(-sig * tau)
 
+    @ti.kernel
+    def _spot_light(self, spot: ti.template()):
+        """Per-cell transmittance of the dust between each cell centre and the spotlight."""
+        h = ti.static(self.h)
+        sig = ti.static(self.config.extinction)
+        for I in ti.grouped(self.spot_transmittance):
+            p0 = self.grid._cell_centre(I)
+            to = spot.position_at() - p0
+            dist = to.norm()
+            tau = 0.0
+            if dist > 1e-6:
+                l = to / dist
+                t0, t1 = _ray_box(p0, l, self._lower(), self._upper())
+                t1 = ti.min(t1, dist)
+                n = ti.cast(ti.ceil(ti.max(t1, 0.0) / h), i32)
+                ds = ti.max(t1, 0.0) / ti.max(n, 1)
+                for k in range(n):
+                    tau += self._density(p0 + l * ((k + 0.5) * ds)) * ds
+            self.spot_transmittance[I] = ti.exp(-sig * tau)
+
     # ---------------------------------------------------------------- camera rays
     @ti.func
     def _ray(self, px, py, fwd, right, up, tan_x, tan_y):
@@ -264,7 +302,7 @@ class VolumeRenderer:
     @ti.kernel
     def _march_hull(self, image: ti.template(), depth: ti.template(), eye: vec3, fwd: vec3,
                     right: vec3, up: vec3, tan_x: f32, tan_y: f32, l: vec3, target: f32,
-                    jitter: i32, frame: i32):
+                    jitter: i32, frame: i32, spot: ti.template()):
         B = ti.static(self.brick)
         bw = ti.static(self.brick * self.h)
         h = ti.static(self.h)
@@ -330,7 +368,7 @@ class VolumeRenderer:
                                 count += 1
                                 if rho > 0.0:
                                     a_ = 1.0 - ti.exp(-sig * rho * ds)
-                                    L += T * a_ * self._source(q, cos_theta)
+                                    L += T * a_ * self._source(q, cos_theta, d, spot)
                                     T *= 1.0 - a_
                                 k += 1
                         run_start = -1.0
@@ -358,7 +396,7 @@ class VolumeRenderer:
     @ti.kernel
     def _march_slices(self, image: ti.template(), depth: ti.template(), eye: vec3, fwd: vec3,
                       right: vec3, up: vec3, tan_x: f32, tan_y: f32, l: vec3, n: i32,
-                      z0: f32, z1: f32):
+                      z0: f32, z1: f32, spot: ti.template()):
         sig = ti.static(self.config.extinction)
         dz = (z1 - z0) / n
         lo = self._lower()
@@ -382,7 +420,7 @@ class VolumeRenderer:
                         rho = self._density(q)
                         if rho > 0.0:
                             a_ = 1.0 - ti.exp(-sig * rho * dz * ray_len)
-                            L = L * (1.0 - a_) + a_ * self._source(q, cos_theta)
+                            L = L * (1.0 - a_) + a_ * self._source(q, cos_theta, d, spot)
                             T *= 1.0 - a_
             if count > 0:
                 ti.atomic_add(self.pixels_marched[None], 1)
@@ -406,13 +444,20 @@ class VolumeRenderer:
     def grid_diagonal(self) -> float:
         return float(np.linalg.norm(np.subtract(self.upper, self.lower)))
 
-    def render(self, camera, raster, samples=None, light_dir=(0.45, 0.85, 0.3), jitter=False):
+    def render(self, camera, raster, samples=None, light_dir=(0.45, 0.85, 0.3), jitter=False,
+               spotlight=None):
         """Composite the dust over raster.image in place (raster.depth = opaque view depth).
 
         samples: hull: samples per grid diagonal (target step = diagonal / samples; default
         config.target_step cells); slices: the slice count (default config.slices).
         light_dir points towards the key light. jitter: hashed per-pixel sample offset
-        (deterministic per frame) instead of midpoints (hull only)."""
+        (deterministic per frame) instead of midpoints (hull only).
+        spotlight: optional ti_render.spotlight.Spotlight whose shadow map is already
+        rendered (Spotlight.render_shadow); each sample then adds its single scattering
+        albedo * colour * I_spot * visibility(p) * HG(view ray . direction to the spot)
+        * T_spot(p), T_spot = the dust's own transmittance towards the spot position
+        (per cell, `spot_transmittance`). Without it the image is bit-identical to before
+        (the spot code is compiled out)."""
         if tuple(raster.image.shape) != self.res:
             raise ValueError(f"raster resolution {raster.image.shape} != {self.res}")
         self.frame += 1
@@ -426,6 +471,9 @@ class VolumeRenderer:
             self._clear()
             return
         self._light(vec3(*l))
+        spot = 0 if spotlight is None else spotlight
+        if spotlight is not None:
+            self._spot_light(spotlight)
         args = (raster.image, raster.depth, vec3(*eye), vec3(*fwd), vec3(*right), vec3(*up),
                 tan_x, tan_y, vec3(*l))
         if self.method == "hull":
@@ -433,7 +481,7 @@ class VolumeRenderer:
                 target = self.config.target_step * self.h
             else:
                 target = self.grid_diagonal() / max(1, int(samples))
-            self._march_hull(*args, float(target), int(bool(jitter)), self.frame)
+            self._march_hull(*args, float(target), int(bool(jitter)), self.frame, spot)
         else:
             n = int(samples) if samples is not None else int(self.config.slices)
             corners = np.array([[self.lower[0] if i & 1 == 0 else self.upper[0],
@@ -446,4 +494,4 @@ class VolumeRenderer:
             if z1 <= z0:
                 self._clear()
                 return
-            self._march_slices(*args, max(1, n), z0, z1)
+            self._march_slices(*args, max(1, n), z0, z1, spot)

@@ -1,0 +1,161 @@
+"""Spotlight light shafts in the dust (ti_render/spotlight.py + VolumeRenderer spotlight=...).
+
+Scene: uniform dust in the box [-1, 1]^3; a spotlight at (0, 3, 0) pointing straight down
+(cone 30 deg + 5 deg softness, so the whole box width around y = 0 is inside the full-intensity
+cone); an opaque square (two triangles) at y = 1.5 covering x >= 0, so the shadow edge is the
+plane x = 0 (it contains the light). A nearly orthographic camera (eye 20 m away along +z,
+tan(fov/2) = 0.06) looks at the box: image columns are world x, rows world y, and every view
+ray crosses the dust at (almost) constant x and y, i.e. at constant shadow-map coordinates.
+"""
+import math
+
+import numpy as np
+import pytest
+import taichi as ti
+
+from ti_render.camera import Camera
+from ti_render.spotlight import FAR, Spotlight
+from ti_render.volume import VolumeRenderer
+
+from tests.test_volume import fake_raster, make_grid
+
+RES = (96, 64)
+TAN_Y = 0.06
+EYE_Z = 20.0
+LIGHT = (0.0, 3.0, 0.0)
+OCC_Y = 1.5
+
+
+def occluder_fields():
+    v = ti.Vector.field(3, ti.f32, 4)
+    t = ti.Vector.field(3, ti.i32, 2)
+    m = ti.field(ti.i32, 3)
+    v.from_numpy(np.array([[0, OCC_Y, -2], [2, OCC_Y, -2], [2, OCC_Y, 2], [0, OCC_Y, 2]],
+                          np.float32))
+    t.from_numpy(np.array([[0, 1, 2], [0, 2, 3]], np.int32))
+    m.from_numpy(np.array([1, 1, 0], np.int32))
+    return v, t, m
+
+
+def setup(shadow_res=128, spread=1.5):
+    grid = make_grid(closed=True)
+    grid.density.from_numpy(np.full(grid.dims, 0.2, np.float32))
+    cam = Camera(eye=(0.0, 0.0, EYE_Z), target=(0.0, 0.0, 0.0),
+                 fov_y_deg=2.0 * math.degrees(math.atan(TAN_Y)))
+    spot = Spotlight(LIGHT, (0.0, -1.0, 0.0), cone_deg=30.0, softness_deg=5.0, intensity=4.0,
+                     shadow_res=shadow_res, pcf_spread=spread)
+    v, t, m = occluder_fields()
+    spot.render_shadow(v, t, m, 2)
+    return grid, cam, spot
+
+
+def pixel_x(i):
+    """World x of column i's ray at the box centre plane z = 0."""
+    tan_x = TAN_Y * RES[0] / RES[1]
+    return ((i + 0.5) / RES[0] * 2 - 1) * tan_x * EYE_Z
+
+
+def pixel_y(j):
+    return ((j + 0.5) / RES[1] * 2 - 1) * TAN_Y * EYE_Z
+
+
+def render_pair(grid, cam, spot, method="hull"):
+    vol = VolumeRenderer(RES, grid, method=method)
+    raster = fake_raster(RES)
+    blank = raster.image.to_numpy()
+    vol.render(cam, raster, samples=128)
+    off_img = raster.image.to_numpy()
+    off_L = vol.radiance.to_numpy()
+    raster.image.from_numpy(blank)
+    vol.render(cam, raster, samples=128, spotlight=spot)
+    return vol, raster, blank, off_img, off_L, raster.image.to_numpy(), vol.radiance.to_numpy()
+
+
+def test_shadow_map_depth(cpu):
+    _, _, spot = setup()
+    d = spot.depth_map()
+    r = spot.shadow_res
+    # "up" axis of the light frame is world +x here: texels with v > r/2 see the occluder
+    assert np.allclose(d[:, r // 2 + 2:], LIGHT[1] - OCC_Y, atol=1e-4)
+    assert np.all(d[:, : r // 2 - 2] == np.float32(FAR))
+    assert int(spot.triangles_skipped[None]) == 0
+    # analytic sphere on the axis, in front of the occluder: nearest hit at 3 - 2.2 - 0.2
+    c = ti.Vector.field(3, ti.f32, 1)
+    rad = ti.field(ti.f32, 1)
+    c.from_numpy(np.array([[0.0, 2.2, 0.0]], np.float32))
+    rad.from_numpy(np.array([0.2], np.float32))
+    spot.add_spheres(c, rad, 1)
+    d = spot.depth_map()
+    assert abs(d[r // 2, r // 2] - 0.6) < 0.01, d[r // 2, r // 2]
+    assert np.allclose(d[:, -3:], LIGHT[1] - OCC_Y, atol=1e-4)
+
+
+def test_spot_shafts_lit_shadowed_soft(cpu):
+    grid, cam, spot = setup()
+    vol, _, _, off_img, off_L, on_img, on_L = render_pair(grid, cam, spot)
+    spot_L = (on_L - off_L)[..., 0]            # the spot's own in-scattering (same T)
+    xs = np.array([pixel_x(i) for i in range(RES[0])])
+    ys = np.array([pixel_y(j) for j in range(RES[1])])
+    rows = np.abs(ys) < 0.5
+    lit_cols = (xs < -0.3) & (xs > -0.9)
+    shadow_cols = (xs > 0.3) & (xs < 0.9)
+    lit = spot_L[np.ix_(lit_cols, rows)]
+    shadow = spot_L[np.ix_(shadow_cols, rows)]
+    # (1) the lit cone adds radiance (and the image gets brighter there)
+    assert lit.min() > 0.05, lit.min()
+    assert np.all(on_img[np.ix_(lit_cols, rows)][..., 0] > off_img[np.ix_(lit_cols, rows)][..., 0])
+    # (2) behind the occluder the shaft is absent
+    assert shadow.max() < 1e-3 * lit.mean(), (shadow.max(), lit.mean())
+    # (not bit-exact: the spot kernel is a different compile of the same arithmetic)
+    assert np.allclose(on_img[np.ix_(shadow_cols, rows)], off_img[np.ix_(shadow_cols, rows)],
+                       atol=1e-5)
+    # (3) soft, alias-free edge: 10-90 % width vs the PCF footprint
+    px_world = 2 * TAN_Y * EYE_Z / RES[1]
+    for j in np.nonzero(rows)[0][::4]:
+        prof = spot_L[:, j]
+        near = np.abs(xs) < 0.6
+        lo_ref = prof[(xs > 0.3) & (xs < 0.6)].mean()
+        hi_ref = prof[(xs < -0.3) & (xs > -0.6)].mean()
+        f = (prof - lo_ref) / (hi_ref - lo_ref)
+        x = xs[near][::-1]                       # increasing lit fraction: x decreasing
+        fn = f[near][::-1]
+        assert np.all(np.diff(fn) > -0.02), fn   # monotone (no stair-step aliasing)
+        x10 = np.interp(0.1, fn, x)
+        x90 = np.interp(0.9, fn, x)
+        width = abs(x90 - x10)
+        n_mid = np.count_nonzero((fn > 0.05) & (fn < 0.95))
+        assert n_mid >= 2, n_mid                 # rises over more than one pixel
+        expected = spot.edge_width_world(LIGHT[1] - ys[j])
+        assert expected / 2 < width < expected * 2, (j, width, expected, width / px_world)
+
+
+def test_spot_slices_and_cone(cpu):
+    grid, cam, spot = setup()
+    _, _, _, _, off_L, _, on_L = render_pair(grid, cam, spot, method="slices")
+    spot_L = (on_L - off_L)[..., 0]
+    xs = np.array([pixel_x(i) for i in range(RES[0])])
+    rows = np.abs(np.array([pixel_y(j) for j in range(RES[1])])) < 0.5
+    assert spot_L[(xs < -0.3) & (xs > -0.9)][:, rows].min() > 0.05
+    assert np.abs(spot_L[(xs > 0.3) & (xs < 0.9)][:, rows]).max() < 1e-3
+    # narrow cone that misses the dust entirely: no contribution
+    spot.set(cone_deg=2.0, softness_deg=0.5, position=(5.0, 3.0, 0.0))
+    vol = VolumeRenderer(RES, grid)
+    raster = fake_raster(RES)
+    vol.render(cam, raster, samples=64)
+    off = raster.image.to_numpy()
+    raster = fake_raster(RES)
+    vol.render(cam, raster, samples=64, spotlight=spot)
+    assert np.allclose(raster.image.to_numpy(), off, atol=1e-6)
+
+
+@pytest.mark.parametrize("method", ["hull", "slices"])
+def test_spot_off_no_regression(cpu, method):
+    grid, cam, _ = setup()
+    imgs = []
+    for kwargs in ({}, {"spotlight": None}):
+        vol = VolumeRenderer(RES, grid, method=method)
+        raster = fake_raster(RES)
+        vol.render(cam, raster, samples=64, **kwargs)
+        imgs.append((raster.image.to_numpy(), vol.transmittance.to_numpy()))
+    assert np.array_equal(imgs[0][0], imgs[1][0])
+    assert np.array_equal(imgs[0][1], imgs[1][1])

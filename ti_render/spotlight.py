@@ -1,0 +1,269 @@
+"""Spotlight with a perspective shadow map, for light shafts in the dust (seed section 4).
+
+The light sits at `position` and points along `direction`. Its shadow map is a perspective
+depth map (square, `shadow_res`^2 texels) whose half field of view is the outer cone angle
+cone_deg + softness_deg (plus a small margin). Texel (i, j) stores the smallest *light view
+depth* z = (x - position) . forward of any opaque surface covering its centre.
+
+Rasterizer (own, depth only, read-only use of the scene's fields): `render_shadow(vertices,
+triangles, tri_material, n_triangles)` takes the same field set as Rasterizer.render
+(material 0 = skip). One thread per triangle walks its clamped texel bounding box; the
+pixel-centre coverage test uses both windings (shadows come from both sides); 1/z is
+interpolated linearly in screen space (perspective-correct) and the depth is stored with
+atomic_min on the float bits (positive floats order like their bits). Triangles with a vertex
+closer than `near` to the light plane are skipped (no near clipping; counted in
+`triangles_skipped`). `add_spheres(center, radius, n)` adds analytic spheres by intersecting
+every texel's ray with them (call it after render_shadow, which clears the map).
+
+Visibility (`@ti.func visibility(p)` in [0, 1]) = cone(p) * lit(p):
+* cone: 1 inside the cone angle, 0 beyond cone + softness, smoothstep in the cosine between.
+* lit: percentage-closer filtering with interpolated occlusion values: 3x3 taps at offsets
+  {-s, 0, s} texels (s = pcf_spread), each tap the bilinear interpolation of the four nearest
+  texels' binary comparisons (z_ref - depth_bias <= stored). Across a straight shadow edge the
+  lit fraction is the average of three unit-texel linear ramps shifted by s, so it rises from
+  0 to 1 over 2 s + 1 texels; for s >= 1 its 10-90 % width is (2 s + 0.4) texels
+  (`edge_width_texels()`), i.e. (2 s + 0.4) * 2 z tan(fov/2) / shadow_res metres at light
+  depth z (`edge_width_world(z)`). No shadow-map aliasing: the occlusion varies continuously.
+No distance attenuation (the intensity is the radiance scale at any distance).
+"""
+
+import math
+
+import numpy as np
+import taichi as ti
+
+f32, i32 = ti.f32, ti.i32
+vec3 = ti.types.vector(3, f32)
+
+FAR = 1e30
+
+
+def _unit(v):
+    v = np.asarray(v, np.float64)
+    n = np.linalg.norm(v)
+    if n == 0.0:
+        raise ValueError("zero vector")
+    return v / n
+
+
+@ti.func
+def _edge(ax, ay, bx, by, px, py):
+    return (bx - ax) * (py - ay) - (by - ay) * (px - ax)
+
+
+@ti.data_oriented
+class Spotlight:
+    def __init__(self, position, direction, cone_deg=25.0, softness_deg=5.0, intensity=3.0,
+                 shadow_res=512, depth_bias=0.02, pcf_spread=1.0, near=0.05):
+        if not 0.0 < cone_deg < 89.0 or softness_deg < 0.0:
+            raise ValueError("need 0 < cone_deg < 89 and softness_deg >= 0")
+        self.shadow_res = int(shadow_res)
+        self.near = float(near)
+        n = self.shadow_res
+        self.depth_bits = ti.field(i32, (n, n))
+        self.triangles_skipped = ti.field(i32, ())
+        self._pos = ti.Vector.field(3, f32, ())
+        self._fwd = ti.Vector.field(3, f32, ())
+        self._right = ti.Vector.field(3, f32, ())
+        self._up = ti.Vector.field(3, f32, ())
+        self._params = ti.field(f32, 8)  # tan_half, cos_inner, cos_outer, I, bias, spread
+        self.set(position, direction, cone_deg, softness_deg, intensity, depth_bias, pcf_spread)
+        self._clear()
+
+    # ------------------------------------------------------------------ host API
+    def set(self, position=None, direction=None, cone_deg=None, softness_deg=None,
+            intensity=None, depth_bias=None, pcf_spread=None):
+        """Update any parameter (no recompile). Re-render the shadow map after moving it."""
+        if position is not None:
+            self.position = np.asarray(position, np.float64)
+        if direction is not None:
+            self.direction = _unit(direction)
+        for name, val in (("cone_deg", cone_deg), ("softness_deg", softness_deg),
+                          ("intensity", intensity), ("depth_bias", depth_bias),
+                          ("pcf_spread", pcf_spread)):
+            if val is not None:
+                setattr(self, name, float(val))
+        f = self.direction
+        helper = np.array([0.0, 1.0, 0.0]) if abs(f[1]) < 0.9 else np.array([1.0, 0.0, 0.0])
+        r = _unit(np.cross(f, helper))
+        u = np.cross(r, f)
+        outer = min(self.cone_deg + self.softness_deg, 89.0)
+        self.tan_half = math.tan(math.radians(min(outer * 1.02 + 0.5, 89.0)))
+        self._pos[None] = self.position.astype(np.float32)
+        self._fwd[None] = f.astype(np.float32)
+        self._right[None] = r.astype(np.float32)
+        self._up[None] = u.astype(np.float32)
+        p = [self.tan_half, math.cos(math.radians(self.cone_deg)), math.cos(math.radians(outer)),
+             self.intensity, self.depth_bias, self.pcf_spread, 0.0, 0.0]
+        self._params.from_numpy(np.array(p, np.float32))
+
+    def edge_width_texels(self) -> float:
+        """10-90 % width of the PCF lit fraction across a straight edge, in texels."""
+        s = self.pcf_spread
+        if s >= 1.0:
+            return 2.0 * s + 0.4
+        # s < 1: overlapping ramps; evaluate numerically
+        x = np.linspace(-3.0, 3.0 + 2 * s, 20001)
+        f = sum(np.clip(x - o, 0.0, 1.0) for o in (-s, 0.0, s)) / 3.0
+        return float(x[np.argmax(f >= 0.9)] - x[np.argmax(f >= 0.1)])
+
+    def texel_size(self, z: float) -> float:
+        """World size of one shadow-map texel at light view depth z."""
+        return 2.0 * z * self.tan_half / self.shadow_res
+
+    def edge_width_world(self, z: float) -> float:
+        return self.edge_width_texels() * self.texel_size(z)
+
+    def render_shadow(self, vertices, triangles, tri_material, n_triangles):
+        """Clear and rasterize the opaque triangles (material != 0) into the shadow map."""
+        self._clear()
+        n = int(max(0, min(int(n_triangles), triangles.shape[0])))
+        if n > 0:
+            self._raster(vertices, triangles, tri_material, n)
+
+    def add_spheres(self, center, radius, n_spheres):
+        n = int(max(0, min(int(n_spheres), center.shape[0])))
+        if n > 0:
+            self._spheres(center, radius, n)
+
+    def depth_map(self) -> np.ndarray:
+        """Stored light view depth per texel (FAR where empty)."""
+        return self.depth_bits.to_numpy().view(np.float32).copy()
+
+    # ------------------------------------------------------------------ kernels
+    @ti.kernel
+    def _clear(self):
+        self.triangles_skipped[None] = 0
+        for I in ti.grouped(self.depth_bits):
+            self.depth_bits[I] = ti.bit_cast(ti.f32(FAR), i32)
+
+    @ti.func
+    def _project(self, p):
+        """(texel x, texel y, light view depth z) of world point p."""
+        d = p - self._pos[None]
+        z = d.dot(self._fwd[None])
+        k = 0.5 / (ti.max(z, 1e-12) * self._params[0])
+        res = ti.static(float(self.shadow_res))
+        return vec3((0.5 + d.dot(self._right[None]) * k) * res,
+                    (0.5 + d.dot(self._up[None]) * k) * res, z)
+
+    @ti.kernel
+    def _raster(self, vertices: ti.template(), triangles: ti.template(),
+                tri_material: ti.template(), n: i32):
+        R = ti.static(self.shadow_res)
+        near = ti.static(self.near)
+        for t in range(n):
+            if tri_material[t] != 0:
+                tri = triangles[t]
+                a = self._project(vertices[tri[0]])
+                b = self._project(vertices[tri[1]])
+                c = self._project(vertices[tri[2]])
+                if a.z < near or b.z < near or c.z < near:
+                    ti.atomic_add(self.triangles_skipped[None], 1)
+                else:
+                    area = _edge(a.x, a.y, b.x, b.y, c.x, c.y)
+                    if area < 0.0:
+                        a, b = b, a
+                        area = -area
+                    if area > 0.0:
+                        lo_x = ti.min(a.x, b.x, c.x)
+                        hi_x = ti.max(a.x, b.x, c.x)
+                        lo_y = ti.min(a.y, b.y, c.y)
+                        hi_y = ti.max(a.y, b.y, c.y)
+                        x0 = ti.cast(ti.ceil(ti.min(ti.max(lo_x - 0.5, -1.0), R + 1.0)), i32)
+                        y0 = ti.cast(ti.ceil(ti.min(ti.max(lo_y - 0.5, -1.0), R + 1.0)), i32)
+                        x1 = ti.cast(ti.floor(ti.min(ti.max(hi_x - 0.5, -1.0), R + 1.0)), i32)
+                        y1 = ti.cast(ti.floor(ti.min(ti.max(hi_y - 0.5, -1.0), R + 1.0)), i32)
+                        x0, y0 = ti.max(x0, 0), ti.max(y0, 0)
+                        x1, y1 = ti.min(x1, R - 1), ti.min(y1, R - 1)
+                        for py in range(y0, y1 + 1):
+                            for px in range(x0, x1 + 1):
+                                fx = px + 0.5
+                                fy = py + 0.5
+                                ea = _edge(b.x, b.y, c.x, c.y, fx, fy)
+                                eb = _edge(c.x, c.y, a.x, a.y, fx, fy)
+                                ec = _edge(a.x, a.y, b.x, b.y, fx, fy)
+                                if ea >= 0.0 and eb >= 0.0 and ec >= 0.0:
+                                    w = (ea / a.z + eb / b.z + ec / c.z) / area
+                                    z = 1.0 / w
+                                    ti.atomic_min(self.depth_bits[px, py], ti.bit_cast(z, i32))
+
+    @ti.kernel
+    def _spheres(self, center: ti.template(), radius: ti.template(), n: i32):
+        res = ti.static(float(self.shadow_res))
+        for i, j in self.depth_bits:
+            sx = ((i + 0.5) / res * 2.0 - 1.0) * self._params[0]
+            sy = ((j + 0.5) / res * 2.0 - 1.0) * self._params[0]
+            ray = self._fwd[None] + self._right[None] * sx + self._up[None] * sy
+            dn = ray.normalized()
+            best = ti.bit_cast(self.depth_bits[i, j], f32)
+            for k in range(n):
+                oc = self._pos[None] - center[k]
+                bq = oc.dot(dn)
+                cq = oc.dot(oc) - radius[k] * radius[k]
+                disc = bq * bq - cq
+                if disc >= 0.0:
+                    s = ti.sqrt(disc)
+                    t = -bq - s
+                    if t < 0.0:
+                        t = -bq + s
+                    if t > 0.0:
+                        best = ti.min(best, t * dn.dot(self._fwd[None]))
+            self.depth_bits[i, j] = ti.bit_cast(best, i32)
+
+    # ------------------------------------------------------------------ lookup
+    @ti.func
+    def _tap(self, x, y, ref):
+        """Bilinearly interpolated lit fraction of the four texels around (x, y)."""
+        R = ti.static(self.shadow_res)
+        u = x - 0.5
+        v = y - 0.5
+        i0 = ti.cast(ti.floor(u), i32)
+        j0 = ti.cast(ti.floor(v), i32)
+        fu = u - i0
+        fv = v - j0
+        lit = 0.0
+        for di, dj in ti.static(ti.ndrange(2, 2)):
+            i = i0 + di
+            j = j0 + dj
+            vis = 1.0
+            if 0 <= i < R and 0 <= j < R:
+                vis = ti.select(ref <= ti.bit_cast(self.depth_bits[i, j], f32), 1.0, 0.0)
+            wu = fu if ti.static(di == 1) else 1.0 - fu
+            wv = fv if ti.static(dj == 1) else 1.0 - fv
+            lit += wu * wv * vis
+        return lit
+
+    @ti.func
+    def position_at(self):
+        return self._pos[None]
+
+    @ti.func
+    def intensity_at(self):
+        return self._params[3]
+
+    @ti.func
+    def visibility(self, p):
+        """Cone falloff times PCF occlusion at world point p, in [0, 1]."""
+        d = p - self._pos[None]
+        dist = d.norm()
+        out = 0.0
+        if dist > 1e-6:
+            cos_a = d.dot(self._fwd[None]) / dist
+            ci = self._params[1]
+            co = self._params[2]
+            cone = 0.0
+            if cos_a >= ci:
+                cone = 1.0
+            elif cos_a > co:
+                x = (cos_a - co) / ti.max(ci - co, 1e-12)
+                cone = x * x * (3.0 - 2.0 * x)
+            if cone > 0.0:
+                q = self._project(p)
+                ref = q.z - self._params[4]
+                s = self._params[5]
+                lit = 0.0
+                for a, b in ti.static(ti.ndrange((-1, 2), (-1, 2))):
+                    lit += self._tap(q.x + a * s, q.y + b * s, ref)
+                out = cone * lit / 9.0
+        return out
