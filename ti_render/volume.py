@@ -251,19 +251,37 @@ class VolumeRenderer:
                     ti.atomic_min(self.hull_lo[None][a], b[a])
                     ti.atomic_max(self.hull_hi[None][a], b[a])
 
+    @ti.func
+    def _near_dust(self, I):
+        """Whether cell I's brick or one of its 26 neighbours is occupied: only such cells are
+        ever read by a sample that carries density, so the light pass skips the rest."""
+        B = ti.static(self.brick)
+        b = I // B
+        nb = ti.Vector(ti.static(self.brick_occupied.shape))
+        near = False
+        for o in ti.static(ti.grouped(ti.ndrange((-1, 2), (-1, 2), (-1, 2)))):
+            c = b + o
+            if _inside(c, nb):
+                if self.brick_occupied[c]:
+                    near = True
+        return near
+
     @ti.kernel
     def _light(self, l: vec3):
         h = ti.static(self.h)
         sig = ti.static(self.config.extinction)
         for I in ti.grouped(self.light_transmittance):
-            p0 = self.grid._cell_centre(I)
-            t0, t1 = _ray_box(p0, l, self._lower(), self._upper())
-            n = ti.cast(ti.ceil(ti.max(t1, 0.0) / h), i32)
-            ds = ti.max(t1, 0.0) / ti.max(n, 1)
-            tau = 0.0
-            for k in range(n):
-                tau += self._density(p0 + l * ((k + 0.5) * ds)) * ds
-            self.light_transmittance[I] = ti.exp(-sig * tau)
+            transmittance = 1.0
+            if self._near_dust(I):
+                p0 = self.grid._cell_centre(I)
+                t0, t1 = _ray_box(p0, l, self._lower(), self._upper())
+                n = ti.cast(ti.ceil(ti.max(t1, 0.0) / h), i32)
+                ds = ti.max(t1, 0.0) / ti.max(n, 1)
+                tau = 0.0
+                for k in range(n):
+                    tau += self._density(p0 + l * ((k + 0.5) * ds)) * ds
+                transmittance = ti.exp(-sig * tau)
+            self.light_transmittance[I] = transmittance
 
     @ti.kernel
     def _spot_light(self, spot: ti.template()):
