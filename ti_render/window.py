@@ -78,12 +78,15 @@ class WindowApp:
         s = self.shot.world.stats()
         broken = sum(s.bonds_broken.values())
         ms = self.shot.ms
-        with self.gui.sub_window("stats", 0.01, 0.01, 0.62, 0.26) as g:
+        with self.gui.sub_window("stats", 0.01, 0.01, 0.75, 0.3) as g:
             realtime = self.shot.last_sim_dt * self.fps  # simulated seconds per wall second
-            pace = "PAUSED" if self.paused else (f"slow motion x{realtime:.2f}" if realtime < 0.95 else "real time")
+            pace = "PAUSED" if self.paused else (f"slow motion x{realtime:.3f}" if realtime < 0.95 else "real time")
             g.text(f"{self.shot.scene.name}  {self.fps:5.1f} fps  t = {s.t:6.2f} s  {pace}")
             g.text(f"elements {s.elements_alive}   bonds {s.bonds_intact} intact / {broken} broken")
-            g.text(f"sim {ms['sim']:.1f} ms ({self.shot.last_substeps} substeps)  raster {ms['raster']:.1f} ms")
+            g.text(f"sim {ms['sim']:.1f} ms ({self.shot.last_substeps} substeps)  dust {ms['dust']:.1f}  "
+                   f"raster {ms['raster']:.1f}  volume {ms['volume']:.1f} ms")
+            if s.elements_crushed or s.debris_alive:
+                g.text(f"crushed {s.elements_crushed}   debris {s.debris_alive}   dust {s.mass_dust:.2f} kg")
             g.text("click: throw  RMB: orbit  +/-: zoom  space R 1-9 Esc")
 
     def loop(self, max_frames=None, screenshot=None):
