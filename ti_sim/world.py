@@ -687,7 +687,7 @@ class World:
         awake = state == debrislib.AWAKE
         if state == debrislib.ASLEEP:
             if (k + d.steps[None]) % debrislib.WAKE_CHECK_EVERY == 0:  # nested: `and` evaluates both
-                if self.touching_body(d.x[k]):
+                if self.debris_against_bodies(k, False, 0.0, 0.0):
                     awake = True
                     d.state[k] = debrislib.AWAKE
                     d.still[k] = 0
@@ -699,7 +699,7 @@ class World:
                 drag = self.crush.debris_drag
             d.integrate(k, dt, self.gravity[None], air, drag)
             e, mu = self.material.restitution, self.friction[None]
-            self.debris_against_bodies(k, e, mu)
+            self.debris_against_bodies(k, True, e, mu)
             if ti.static(self.solver.ground):  # last, so that a push out of a body never sinks it
                 if d.x[k][1] < 0.0:
                     d.x[k][1] = 0.0
@@ -709,36 +709,22 @@ class World:
             d.steps[None] += 1
 
     @ti.func
-    def touching_body(self, p):
-        """Whether point p is inside a live element or an active projectile."""
-        touching = False
-        for q in range(self.n_projectiles):
-            if self.proj_active[q] and (p - self.proj_x[q]).norm() < self.proj_radius[q]:
-                touching = True
-        reach = self.max_radius + 0.5 * self.skin
-        lo, hi = self.cell_of(p - reach), self.cell_of(p + reach)
-        for cx, cy, cz in ti.ndrange((lo[0], hi[0] + 1), (lo[1], hi[1] + 1), (lo[2], hi[2] + 1)):
-            cell = ti.Vector([cx, cy, cz])
-            h = self.bucket_of(cell)
-            for s in range(ti.min(self.cell_count[h], self.cell_capacity)):
-                j = self.cell_items[h, s]
-                if self.alive[j] and (self.grid_cell[j] == cell).all() and (p - self.position(j)).norm() < self.radius[j]:
-                    touching = True
-        return touching
-
-    @ti.func
-    def debris_against_bodies(self, k, restitution, friction):
-        """Push debris point k out of live elements and projectiles it entered, and bounce it."""
+    def debris_against_bodies(self, k, respond: ti.template(), restitution, friction):
+        """Whether debris point k is inside a live element or an active projectile; with
+        `respond`, also push it out to that body's surface and bounce it."""
         d = self.debris
+        touching = False
         for q in range(self.n_projectiles):
             if self.proj_active[q]:
                 delta = d.x[k] - self.proj_x[q]
                 dist = delta.norm()
                 if dist < self.proj_radius[q] and dist > 1e-9:
-                    normal = delta / dist
-                    d.x[k] = self.proj_x[q] + normal * self.proj_radius[q]
-                    d.bounce(k, normal, self.proj_v[q], restitution, friction)
-        reach = self.max_radius + 0.5 * self.skin
+                    touching = True
+                    if ti.static(respond):
+                        normal = delta / dist
+                        d.x[k] = self.proj_x[q] + normal * self.proj_radius[q]
+                        d.bounce(k, normal, self.proj_v[q], restitution, friction)
+        reach = self.max_radius + 0.5 * self.skin  # elements sit within skin / 2 of their cell
         p = d.x[k]
         lo, hi = self.cell_of(p - reach), self.cell_of(p + reach)
         for cx, cy, cz in ti.ndrange((lo[0], hi[0] + 1), (lo[1], hi[1] + 1), (lo[2], hi[2] + 1)):
@@ -751,10 +737,13 @@ class World:
                     delta = d.x[k] - centre
                     dist = delta.norm()
                     if dist < self.radius[j] and dist > 1e-9:
-                        normal = delta / dist
-                        arm = normal * self.radius[j]
-                        d.x[k] = centre + arm
-                        d.bounce(k, normal, self.v[j] + self.w[j].cross(arm), restitution, friction)
+                        touching = True
+                        if ti.static(respond):
+                            normal = delta / dist
+                            arm = normal * self.radius[j]
+                            d.x[k] = centre + arm
+                            d.bounce(k, normal, self.v[j] + self.w[j].cross(arm), restitution, friction)
+        return touching
 
     @ti.kernel
     def substep(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
