@@ -7,6 +7,8 @@ import math
 import numpy as np
 import taichi as ti
 
+from .shadowmap import bilinear_lit
+
 # Work is split into (triangle, screen tile) items and each item into one
 # thread per tile row, so a triangle's cost is spread over threads however
 # large it is on screen. The row's pixels are an unrolled static loop: runtime
@@ -470,28 +472,6 @@ class Rasterizer:
                                 self._raster_pixel(t, s, px, py, mode)
 
     @ti.func
-    def _shadow_tap(self, x, y, ref):
-        # Bilinearly weighted depth comparisons: smooth lit fraction between texels.
-        u = x - 0.5
-        v = y - 0.5
-        i0 = ti.cast(ti.floor(u), ti.i32)
-        j0 = ti.cast(ti.floor(v), ti.i32)
-        fu = u - i0
-        fv = v - j0
-        lit = 0.0
-        for di, dj in ti.static(ti.ndrange(2, 2)):
-            i = i0 + di
-            j = j0 + dj
-            visible = 1.0
-            if 0 <= i < self.shadow_res and 0 <= j < self.shadow_res:
-                stored = ti.bit_cast(self._shadow_bits[i, j], ti.f32)
-                visible = ti.select(ref <= stored, 1.0, 0.0)
-            wu = fu if ti.static(di == 1) else 1.0 - fu
-            wv = fv if ti.static(dj == 1) else 1.0 - fv
-            lit += wu * wv * visible
-        return lit
-
-    @ti.func
     def _shadow_factor(self, pos, normal, n_dot_l):
         texel = 2.0 * self._shadow_radius[None] / self.shadow_res
         spread = self._shadow_softness[None]
@@ -501,7 +481,7 @@ class Rasterizer:
         ref = q.z - SHADOW_DEPTH_BIAS * texel
         lit = 0.0
         for a, b in ti.static(ti.ndrange((-1, 2), (-1, 2))):
-            lit += self._shadow_tap(q.x + a * spread, q.y + b * spread, ref)
+            lit += bilinear_lit(self._shadow_bits, self.shadow_res, q.x + a * spread, q.y + b * spread, ref)
         return lit / 9.0
 
     @ti.func

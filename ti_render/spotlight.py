@@ -32,6 +32,8 @@ import math
 import numpy as np
 import taichi as ti
 
+from .shadowmap import bilinear_lit
+
 f32, i32 = ti.f32, ti.i32
 vec3 = ti.types.vector(3, f32)
 
@@ -213,28 +215,6 @@ class Spotlight:
 
     # ------------------------------------------------------------------ lookup
     @ti.func
-    def _tap(self, x, y, ref):
-        """Bilinearly interpolated lit fraction of the four texels around (x, y)."""
-        R = ti.static(self.shadow_res)
-        u = x - 0.5
-        v = y - 0.5
-        i0 = ti.cast(ti.floor(u), i32)
-        j0 = ti.cast(ti.floor(v), i32)
-        fu = u - i0
-        fv = v - j0
-        lit = 0.0
-        for di, dj in ti.static(ti.ndrange(2, 2)):
-            i = i0 + di
-            j = j0 + dj
-            vis = 1.0
-            if 0 <= i < R and 0 <= j < R:
-                vis = ti.select(ref <= ti.bit_cast(self.depth_bits[i, j], f32), 1.0, 0.0)
-            wu = fu if ti.static(di == 1) else 1.0 - fu
-            wv = fv if ti.static(dj == 1) else 1.0 - fv
-            lit += wu * wv * vis
-        return lit
-
-    @ti.func
     def position_at(self):
         return self._pos[None]
 
@@ -264,6 +244,6 @@ class Spotlight:
                 s = self._params[5]
                 lit = 0.0
                 for a, b in ti.static(ti.ndrange((-1, 2), (-1, 2))):
-                    lit += self._tap(q.x + a * s, q.y + b * s, ref)
+                    lit += bilinear_lit(self.depth_bits, self.shadow_res, q.x + a * s, q.y + b * s, ref)
                 out = cone * lit / 9.0
         return out
