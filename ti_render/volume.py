@@ -313,6 +313,12 @@ class VolumeRenderer:
         return ray / ray_len, ray_len
 
     @ti.func
+    def _count_marched(self, samples):
+        """Skipped-work counters: one more pixel marched, `samples` more samples taken."""
+        ti.atomic_add(self.pixels_marched[None], 1)
+        ti.atomic_add(self.samples_taken[None], samples)
+
+    @ti.func
     def _composite(self, image: ti.template(), px, py, T, L):
         bg = _srgb_to_linear(image[px, py])
         image[px, py] = _linear_to_srgb(bg * T + L)
@@ -405,8 +411,7 @@ class VolumeRenderer:
                         # left the brick grid before t_exit (round-off): last piece
                         cell[axis] -= step[axis]
                         force_last = True
-                ti.atomic_add(self.pixels_marched[None], 1)
-                ti.atomic_add(self.samples_taken[None], count)
+                self._count_marched(count)
                 self._composite(image, px, py, T, L)
             self.transmittance[px, py] = T
             self.radiance[px, py] = L
@@ -441,8 +446,7 @@ class VolumeRenderer:
                             L = L * (1.0 - a_) + a_ * self._source(q, cos_theta, d, spot)
                             T *= 1.0 - a_
             if count > 0:
-                ti.atomic_add(self.pixels_marched[None], 1)
-                ti.atomic_add(self.samples_taken[None], count)
+                self._count_marched(count)
                 self._composite(image, px, py, T, L)
             self.transmittance[px, py] = T
             self.radiance[px, py] = L
