@@ -113,11 +113,11 @@ def cmd_scenes(args):
     return 0
 
 
-def render_video(scene, res, frames, fps, out, stats_path, seed, arch):
+def render_video(scene, res, frames, fps, out, stats_path, seed, arch, look):
     from tqdm import tqdm
     from ti_render.shot import Shot
     started = time.perf_counter()
-    shot = Shot(scene, res=res, seed=seed, fps=fps)
+    shot = Shot(scene, res=res, seed=seed, fps=fps, **look)
     writer = FrameWriter(out, fps)
     records = []
     try:
@@ -153,7 +153,13 @@ def cmd_render(args):
     check_stats_path(args.stats)
     check_writable(args.out)
     arch = init_taichi(args.arch, args.seed)
-    return render_video(scene, res, args.frames, args.fps, args.out, args.stats, args.seed, arch)
+    return render_video(scene, res, args.frames, args.fps, args.out, args.stats, args.seed, arch,
+                        look_options(args))
+
+
+def look_options(args) -> dict:
+    """How the dust is drawn (Shot's keyword arguments)."""
+    return {"volume_method": args.volume, "volume_samples": args.volume_samples}
 
 
 def scene_named(name, dt=None):
@@ -184,7 +190,8 @@ def cmd_run(args):
     if problem is None:
         from ti_render.window import WindowApp
         try:
-            app = WindowApp(scene, res=res, seed=args.seed, headless=args.headless)
+            app = WindowApp(scene, res=res, seed=args.seed, headless=args.headless,
+                            look=look_options(args))
         except RuntimeError as err:  # GGUI raises RuntimeError when Vulkan cannot present
             problem = f"the window could not open ({str(err).splitlines()[0][:120]})"
         else:
@@ -193,7 +200,8 @@ def cmd_run(args):
     out = os.path.join("out", f"{scene.name}.mp4")
     note(f"{problem}: rendering {scene.name!r} to {out} instead.")
     check_writable(out)
-    return render_video(scene, res, args.frames or FALLBACK_FRAMES, 30, out, None, args.seed, arch)
+    return render_video(scene, res, args.frames or FALLBACK_FRAMES, 30, out, None, args.seed, arch,
+                        look_options(args))
 
 
 def cmd_bench(args):
@@ -214,6 +222,11 @@ def build_parser():
         p.add_argument("--seed", default=0, type=non_negative_int, help="packing and jitter seed")
         p.add_argument("--dt", default=None, type=float,
                        help="substep in seconds (default: derived from the stability limit)")
+        p.add_argument("--volume", default="hull", choices=("hull", "slices"),
+                       help="dust renderer: the hull ray marcher (default) or the slice baseline")
+        p.add_argument("--volume-samples", default=None, type=positive_int,
+                       help="hull: samples per dust-grid diagonal; slices: slice count "
+                            "(default: a step of half a cell; 64 slices)")
 
     run = sub.add_parser("run", help="interactive window")
     common(run)

@@ -1,7 +1,7 @@
 """Built-in scenes by name; keys 1..9 in the window follow this order."""
-from scenes import drop, pillar, wall
+from scenes import drop, pillar, spotlight, wall
 
-SCENES = {scene.name: scene for scene in (wall.SCENE, drop.SCENE, pillar.SCENE)}
+SCENES = {scene.name: scene for scene in (wall.SCENE, drop.SCENE, pillar.SCENE, spotlight.SCENE)}
 DEFAULT_SCENE = "wall"
 
 

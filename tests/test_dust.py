@@ -144,6 +144,26 @@ def test_mass_balance_closed_box(cpu):
         assert np.abs(grid.velocity.to_numpy()).max() > 0.01  # the dust did move
 
 
+def test_haze_room_starts_full_and_balances(cpu):
+    """A room (all faces walls) holding haze: the initial mass is haze * volume, booked as
+    injected, conserved but for settling while the air is stirred, and restored by clear()."""
+    config = DustConfig(resolution=16, room=True, haze=0.2, dissipation=0.1, buoyancy=0.0)
+    grid = DustGrid(config, [0, 0, 0], [1, 1, 1], closed=config.room)
+    initial = 0.2 * math.prod(grid.dims) * grid.cell_volume
+    assert grid.has_dust()
+    assert grid.mass_balance()["total"] == pytest.approx(initial, rel=1e-4)  # float32 sum
+    deposit(grid, ti.Vector([0.5, 0.3, 0.5]), 0.1, ti.Vector([2.0, 1.0, 0.0]))
+    for _ in range(40):
+        grid.step(DT)
+    ledger = grid.mass_balance()
+    assert ledger["injected"] == pytest.approx(initial + 0.1, rel=1e-4)
+    assert ledger["outflow"] == 0.0
+    assert ledger["total"] == pytest.approx(ledger["injected"] - ledger["dissipated"], rel=1e-3)
+    grid.clear()
+    assert np.allclose(grid.density.to_numpy(), 0.2)
+    assert grid.mass_balance()["injected"] == pytest.approx(initial, rel=1e-5)
+
+
 def test_mass_balance_with_outflow(cpu):
     """Dust blown across the open +x face: total == injected - dissipated - outflow."""
     config = DustConfig(resolution=16, buoyancy=0.0, vorticity=0.0, dissipation=0.2,

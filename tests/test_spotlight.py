@@ -71,7 +71,7 @@ def render_pair(grid, cam, spot, method="hull"):
     return vol, raster, blank, off_img, off_L, raster.image.to_numpy(), vol.radiance.to_numpy()
 
 
-def test_shadow_map_depth(cpu):
+def test_shadow_map_depth(arch):
     _, _, spot = setup()
     d = spot.depth_map()
     r = spot.shadow_res
@@ -90,7 +90,7 @@ def test_shadow_map_depth(cpu):
     assert np.allclose(d[:, -3:], LIGHT[1] - OCC_Y, atol=1e-4)
 
 
-def test_spot_shafts_lit_shadowed_soft(cpu):
+def test_spot_shafts_lit_shadowed_soft(arch):
     grid, cam, spot = setup()
     vol, _, _, off_img, off_L, on_img, on_L = render_pair(grid, cam, spot)
     spot_L = (on_L - off_L)[..., 0]            # the spot's own in-scattering (same T)
@@ -129,7 +129,7 @@ def test_spot_shafts_lit_shadowed_soft(cpu):
         assert expected / 2 < width < expected * 2, (j, width, expected, width / px_world)
 
 
-def test_spot_slices_and_cone(cpu):
+def test_spot_slices_and_cone(arch):
     grid, cam, spot = setup()
     _, _, _, _, off_L, _, on_L = render_pair(grid, cam, spot, method="slices")
     spot_L = (on_L - off_L)[..., 0]
@@ -159,3 +159,48 @@ def test_spot_off_no_regression(cpu, method):
         imgs.append((raster.image.to_numpy(), vol.transmittance.to_numpy()))
     assert np.array_equal(imgs[0][0], imgs[1][0])
     assert np.array_equal(imgs[0][1], imgs[1][1])
+
+
+def test_spot_lights_surfaces_and_shadows_fall_on_the_ground(arch):
+    """The rasterizer lit by the spotlight alone (no sun, no sky): the ground is bright in the
+    cone, dark under the occluder (x > 0, the same shadow map the shafts use) and dark beyond
+    the cone, with a soft edge at x = 0 no narrower than the PCF footprint."""
+    from ti_render.raster import Rasterizer
+    res = (320, 240)
+    _, _, spot = setup(shadow_res=128)
+    v, t, m = occluder_fields()
+    m.from_numpy(np.array([1, 1, 0], np.int32))
+    raster = Rasterizer(res, max_vertices=4, max_triangles=2, max_spheres=1)
+    raster.set_light((0.0, 1.0, 0.0), 0.0, 0.0)
+    raster.set_sky((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    spheres = ti.Vector.field(3, ti.f32, 1)
+    radii = ti.field(ti.f32, 1)
+    cam = Camera(eye=(0.0, 0.9, 3.5), target=(0.0, 0.0, 0.0), fov_y_deg=50.0)
+    raster.render(cam, v, t, m, 2, spheres, radii, 0, spotlight=spot)
+    img = raster.image.to_numpy()[..., 0]
+    eye, dirs = ray_dirs_of(cam, res)
+    hit = dirs[..., 1] < -1e-3
+    tg = np.where(hit, -eye[1] / np.where(hit, dirs[..., 1], -1.0), np.inf)
+    ground = eye + dirs * tg[..., None]
+    x, z = ground[..., 0], ground[..., 2]
+    cone_r = LIGHT[1] * math.tan(math.radians(30.0))
+    r = np.hypot(x, z)
+    lit = hit & (x < -0.3) & (r < cone_r - 0.3)
+    shadowed = hit & (x > 0.3) & (x < 1.5) & (np.abs(z) < 1.5) & (r < cone_r - 0.3)
+    outside = hit & (r > LIGHT[1] * math.tan(math.radians(36.0)) + 0.2) & (r < 6.0)
+    assert lit.sum() > 200 and shadowed.sum() > 200 and outside.sum() > 200
+    assert img[lit].min() > 0.3, img[lit].min()
+    assert img[shadowed].max() < 0.05, img[shadowed].max()
+    assert img[outside].max() < 0.05, img[outside].max()
+    # the edge at x = 0: the lit fraction rises over about the stated width, not in one step
+    band = hit & (np.abs(z) < 0.5) & (np.abs(x) < 0.6)
+    ramp = band & (img > 0.1 * img[lit].mean()) & (img < 0.9 * img[lit].mean())
+    width = np.ptp(x[ramp]) if ramp.any() else 0.0
+    expected = spot.edge_width_world(LIGHT[1])
+    print(f"ground shadow edge 10-90 % width {width:.3f} m, PCF footprint {expected:.3f} m")
+    assert expected / 2 < width < 2 * expected, (width, expected)
+
+
+def ray_dirs_of(camera, res):
+    from tests.test_volume import ray_dirs
+    return ray_dirs(camera, res)

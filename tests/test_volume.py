@@ -42,7 +42,7 @@ def ray_dirs(camera, res):
     return eye, ray / np.linalg.norm(ray, axis=-1, keepdims=True)
 
 
-def test_uniform_box_transmittance(cpu):
+def test_uniform_box_transmittance(arch):
     grid = make_grid()
     rho = 1.0
     dens = np.zeros(grid.dims, np.float32)
@@ -92,7 +92,7 @@ def gaussian_setup(cpu_res=(33, 33)):
     return grid, cam, centre, s, rho0
 
 
-def test_gaussian_blob_closed_form_and_convergence(cpu):
+def test_gaussian_blob_closed_form_and_convergence(arch):
     grid, cam, centre, s, rho0 = gaussian_setup()
     res = (33, 33)
     # line integral along the central ray (z from -1 to 1 inside the grid)
@@ -120,7 +120,7 @@ def test_gaussian_blob_closed_form_and_convergence(cpu):
     assert errors[2] < 0.1 * errors[0], errors
 
 
-def test_plane_intersection_no_stepping_vs_slices(cpu):
+def test_plane_intersection_no_stepping_vs_slices(arch):
     grid = make_grid(closed=True)
     grid.density.from_numpy(np.full(grid.dims, 0.5, np.float32))
     res = (128, 16)
@@ -142,7 +142,7 @@ def test_plane_intersection_no_stepping_vs_slices(cpu):
 
 
 @pytest.mark.parametrize("method", ["hull", "slices"])
-def test_empty_grid_leaves_image(cpu, method):
+def test_empty_grid_leaves_image(arch, method):
     grid = make_grid()
     res = (32, 24)
     raster = fake_raster(res)
@@ -154,3 +154,41 @@ def test_empty_grid_leaves_image(cpu, method):
     assert np.array_equal(raster.image.to_numpy(), before)
     assert vol.counters() == {"bricks_nonempty": 0, "pixels_marched": 0, "samples_taken": 0}
     assert np.all(vol.transmittance.to_numpy() == 1.0)
+
+
+def gaussian_light_optical_depth(points, light, centre, sigma, peak):
+    """Closed form of the integral of a Gaussian blob's density from each point to infinity
+    along the unit direction `light`."""
+    from scipy.special import erf
+    rel = points - centre
+    b = rel @ light
+    d2 = (rel * rel).sum(-1) - b * b
+    return peak * np.exp(-d2 / (2 * sigma ** 2)) * sigma * np.sqrt(np.pi / 2) \
+        * (1 - erf(b / (np.sqrt(2) * sigma)))
+
+
+@pytest.mark.parametrize("light", [(0.45, 0.85, 0.3), (-0.9, 0.2, 0.4)])
+def test_light_sweep_matches_closed_form(arch, light):
+    """The per-cell transmittance towards the key light (the slice sweep) against the
+    closed-form optical depth of a Gaussian blob, for a light whose dominant axis is y and
+    one whose dominant axis is -x; the error falls as the stride grows."""
+    grid = make_grid(resolution=32)
+    h = grid.h
+    axes = [grid.lower[a] + (np.arange(grid.dims[a]) + 0.5) * h for a in range(3)]
+    P = np.stack(np.meshgrid(*axes, indexing="ij"), -1)
+    centre, sigma, peak = np.array([0.1, 0.0, -0.1]), 0.3, 1.5
+    rho = peak * np.exp(-((P - centre) ** 2).sum(-1) / (2 * sigma ** 2))
+    grid.density.from_numpy(rho.astype(np.float32))
+    l = np.asarray(light, np.float64) / np.linalg.norm(light)
+    expected = np.exp(-SIGMA * gaussian_light_optical_depth(P, l, centre, sigma, peak))
+    assert expected.min() < 0.3          # the blob does shadow itself
+    errors = {}
+    default = VolumeConfig().light_stride
+    for stride in (1, default, 16):
+        vol = VolumeRenderer((8, 8), grid, config=VolumeConfig(light_stride=stride))
+        vol.render(Camera(eye=(0, 0, 5), target=(0, 0, 0)), fake_raster((8, 8)), light_dir=l)
+        err = np.abs(vol.light_transmittance.to_numpy() - expected)
+        errors[stride] = (float(err.max()), float(err.mean()))
+    print(f"light {light}: (max, mean) error by stride {errors}")
+    assert errors[default][0] < 0.02 and errors[default][1] < 0.002, errors
+    assert errors[1][1] > errors[default][1] > errors[16][1], errors

@@ -175,8 +175,10 @@ class Rasterizer:
 
         self._color_surface, self._color_crack, self._color_sphere = vec3(), vec3(), vec3()
         self._color_ground_a, self._color_ground_b = vec3(), vec3()
+        self._sky_zenith, self._sky_horizon = vec3(), vec3()
 
         self.set_material_colors()
+        self.set_sky()
         self._light_direction = _unit((0.45, 0.85, 0.3))
         self._shadow_bound = (np.zeros(3), 10.0)
         self.set_light((0.45, 0.85, 0.3), 1.8, 0.55)
@@ -193,6 +195,12 @@ class Rasterizer:
         self._color_sphere[None] = _srgb_to_linear(sphere)
         self._color_ground_a[None] = _srgb_to_linear(ground_a)
         self._color_ground_b[None] = _srgb_to_linear(ground_b)
+
+    def set_sky(self, zenith=SKY_ZENITH, horizon=SKY_HORIZON):
+        """Sky colours (linear RGB) at the zenith and the horizon; distant surfaces fade to
+        the horizon colour (a dark room: both near black)."""
+        self._sky_zenith[None] = zenith
+        self._sky_horizon[None] = horizon
 
     def set_light(self, direction, intensity=1.8, ambient=0.55):
         """`direction` points from the scene towards the light (the sun)."""
@@ -487,8 +495,8 @@ class Rasterizer:
     @ti.func
     def _sky(self, dir_y):
         h = ti.min(ti.max(dir_y, 0.0), 1.0)
-        zenith = ti.Vector(SKY_ZENITH)
-        horizon = ti.Vector(SKY_HORIZON)
+        zenith = self._sky_zenith[None]
+        horizon = self._sky_horizon[None]
         col = horizon + (zenith - horizon) * ti.sqrt(h)
         if dir_y < 0.0:
             col = horizon * (1.0 - 0.3 * ti.min(-dir_y * 4.0, 1.0))
@@ -515,7 +523,8 @@ class Rasterizer:
 
     @ti.kernel
     def _shade(self, vertices: ti.template(), triangles: ti.template(), tri_material: ti.template(),
-               sphere_center: ti.template(), sphere_radius: ti.template(), n_spheres: ti.i32):
+               sphere_center: ti.template(), sphere_radius: ti.template(), n_spheres: ti.i32,
+               spot: ti.template()):
         for px, py in self._radiance:
             eye = self._cam_eye[None]
             forward = self._cam_forward[None]
@@ -582,9 +591,11 @@ class Rasterizer:
                 hemi = 0.5 + 0.5 * normal.y
                 ambient = (ti.Vector(AMBIENT_SKY) * hemi + ti.Vector(AMBIENT_GROUND) * (1.0 - hemi)) * \
                     self._ambient[None]
+                if ti.static(not isinstance(spot, int)):
+                    direct += spot.irradiance(pos, normal)
                 color = albedo * (direct + ambient)
                 haze = 1.0 - ti.exp(-HAZE_DENSITY * best_z * ray_len)
-                color = color + (ti.Vector(SKY_HORIZON) - color) * haze
+                color = color + (self._sky_horizon[None] - color) * haze
             self._radiance[px, py] = color
             self._sample_depth[px, py] = best_z
 
@@ -617,11 +628,12 @@ class Rasterizer:
         return True
 
     def render(self, camera, vertices, triangles, tri_material, n_triangles,
-               sphere_center, sphere_radius, n_spheres):
+               sphere_center, sphere_radius, n_spheres, spotlight=None):
         """Render one frame into `image` and `depth`.
 
         Pass the same field objects every frame: they are template arguments,
-        so new objects trigger a recompile.
+        so new objects trigger a recompile. `spotlight` (a Spotlight whose shadow map
+        is already rendered) adds its light, shadowed by that same map.
         """
         n_triangles = int(max(0, min(n_triangles, self.max_triangles, triangles.shape[0])))
         n_spheres = int(max(0, min(n_spheres, sphere_center.shape[0])))
@@ -641,7 +653,8 @@ class Rasterizer:
         else:
             self._rasterize(vertices, triangles, tri_material, n_triangles, MODE_ID)
 
-        self._shade(vertices, triangles, tri_material, sphere_center, sphere_radius, n_spheres)
+        self._shade(vertices, triangles, tri_material, sphere_center, sphere_radius, n_spheres,
+                    0 if spotlight is None else spotlight)
         self._resolve()
 
     def to_numpy_rgb8(self):

@@ -4,6 +4,7 @@ A Shot owns the World, the fragment mesh, the rasterizer and the camera; `frame(
 the simulation by one display frame and draws it, and `record()` returns the per-frame
 figures of `render --stats` (keys and units as in CONTRACTS.md).
 """
+import dataclasses
 import time
 
 import numpy as np
@@ -15,10 +16,22 @@ from ti_sim.config import Projectile
 from .camera import Camera
 from .fragments import FragmentMesh
 from .raster import Rasterizer
+from .spotlight import Spotlight
 from .volume import VolumeConfig, VolumeRenderer
 
 DUST_LOOK = VolumeConfig(extinction=0.5)
 """Scenes' dust: thinner than the volume renderer's test default, so the action shows."""
+
+
+
+def dust_look(lighting):
+    """DUST_LOOK under the scene's light: sun and ambient on the dust scale with the
+    scene's sun and ambient relative to the default lighting."""
+    default = type(lighting)()
+    return dataclasses.replace(
+        DUST_LOOK, light_intensity=DUST_LOOK.light_intensity * lighting.sun_intensity / default.sun_intensity,
+        ambient=DUST_LOOK.ambient * lighting.ambient / default.ambient)
+
 
 STAGE_NAMES = ("sim", "dust", "raster", "volume", "composite")
 DEBRIS_TRIANGLES = 60_000
@@ -26,7 +39,8 @@ DEBRIS_TRIANGLES = 60_000
 
 
 class Shot:
-    def __init__(self, scene, res=(640, 360), seed=0, fps=30, ssaa=1):
+    def __init__(self, scene, res=(640, 360), seed=0, fps=30, ssaa=1, volume_method="hull",
+                 volume_samples=None):
         self.scene, self.res, self.seed, self.fps = scene, tuple(res), seed, fps
         built = build_world(scene, seed=seed)
         self.packing, self.world = built.packing, built.world
@@ -36,6 +50,15 @@ class Shot:
                                  max_triangles=self.fragments.capacity_triangles,
                                  max_spheres=self.world.n_projectiles, ssaa=ssaa)
         self.raster.set_material_colors(surface=scene.surface_color, crack=scene.crack_color)
+        self.lighting = lit = scene.lighting
+        self.raster.set_light(lit.sun_direction, lit.sun_intensity, lit.ambient)
+        self.raster.set_sky(lit.sky_zenith, lit.sky_horizon)
+        self.spotlight = None
+        if lit.spot is not None:
+            spot = lit.spot
+            self.spotlight = Spotlight(spot.position, np.subtract(spot.target, spot.position),
+                                       cone_deg=spot.cone_deg, softness_deg=spot.softness_deg,
+                                       intensity=spot.intensity, shadow_res=spot.shadow_res)
         lo, hi = self.packing.positions.min(0), self.packing.positions.max(0)
         centre = 0.5 * (lo + hi)
         centre[1] = 0.5 * hi[1]
@@ -43,7 +66,9 @@ class Shot:
         self.camera = self.home_camera()
         self.volume = None
         if self.world.dust is not None:
-            self.volume = VolumeRenderer(self.res, self.world.dust, config=DUST_LOOK)
+            self.volume = VolumeRenderer(self.res, self.world.dust, method=volume_method,
+                                         config=dust_look(lit))
+        self.volume_samples = volume_samples
         self.schedule = ProjectileSchedule(scene.projectiles)
         self.frame_index = 0
         self.last_substeps = 0
@@ -89,15 +114,20 @@ class Shot:
             eye = self.camera.basis()[0]
             focal_px = 0.5 * self.res[1] / self.camera.tan_half_fov()
             self.fragments.update_debris(ti.math.vec3(*eye), focal_px)
-        w = self.world
-        self.raster.render(self.camera, self.fragments.vertices, self.fragments.triangles,
-                           self.fragments.triangle_material, self.fragments.capacity_triangles,
-                           w.proj_x, w.proj_radius, w.n_projectiles)
+        w, frag = self.world, self.fragments
+        if self.spotlight is not None:
+            self.spotlight.render_shadow(frag.vertices, frag.triangles, frag.triangle_material,
+                                         frag.capacity_triangles)
+            self.spotlight.add_spheres(w.proj_x, w.proj_radius, w.n_projectiles)
+        self.raster.render(self.camera, frag.vertices, frag.triangles, frag.triangle_material,
+                           frag.capacity_triangles, w.proj_x, w.proj_radius, w.n_projectiles,
+                           spotlight=self.spotlight)
         ti.sync()
         self.ms["raster"] = 1e3 * (time.perf_counter() - start)
         if self.volume is not None and self.world.dust.has_dust():
             start = time.perf_counter()
-            self.volume.render(self.camera, self.raster, light_dir=tuple(self.raster._light_direction))
+            self.volume.render(self.camera, self.raster, samples=self.volume_samples,
+                               light_dir=self.lighting.sun_direction, spotlight=self.spotlight)
             ti.sync()
             self.ms["volume"] = 1e3 * (time.perf_counter() - start)
 

@@ -7,13 +7,19 @@ depth* z = (x - position) . forward of any opaque surface covering its centre.
 
 Rasterizer (own, depth only, read-only use of the scene's fields): `render_shadow(vertices,
 triangles, tri_material, n_triangles)` takes the same field set as Rasterizer.render
-(material 0 = skip). One thread per triangle walks its clamped texel bounding box; the
+(material 0 = skip). A setup pass projects each triangle and queues one work item per row
+and 8 texels of its clamped bounding box; one thread per item tests its texels unrolled (no
+atomics inside runtime loops: the Vulkan backend under lavapipe loses their writes). The
 pixel-centre coverage test uses both windings (shadows come from both sides); 1/z is
 interpolated linearly in screen space (perspective-correct) and the depth is stored with
 atomic_min on the float bits (positive floats order like their bits). Triangles with a vertex
 closer than `near` to the light plane are skipped (no near clipping; counted in
 `triangles_skipped`). `add_spheres(center, radius, n)` adds analytic spheres by intersecting
 every texel's ray with them (call it after render_shadow, which clears the map).
+
+Surfaces (`@ti.func irradiance(p, normal)`): I * max(n . l, 0) * visibility at p lifted
+along the normal by 1.5 texels; the rasterizer adds it, so fragments' shadows on the ground
+and on each other come from the same map as the shafts in the dust.
 
 Visibility (`@ti.func visibility(p)` in [0, 1]) = cone(p) * lit(p):
 * cone: 1 inside the cone angle, 0 beyond cone + softness, smoothstep in the cosine between.
@@ -38,6 +44,7 @@ f32, i32 = ti.f32, ti.i32
 vec3 = ti.types.vector(3, f32)
 
 FAR = 1e30
+CHUNK = 8
 
 
 def _unit(v):
@@ -64,6 +71,7 @@ class Spotlight:
         n = self.shadow_res
         self.depth_bits = ti.field(i32, (n, n))
         self.triangles_skipped = ti.field(i32, ())
+        self.items_queued = ti.field(i32, ())
         self._pos = ti.Vector.field(3, f32, ())
         self._fwd = ti.Vector.field(3, f32, ())
         self._right = ti.Vector.field(3, f32, ())
@@ -121,7 +129,9 @@ class Spotlight:
         self._clear()
         n = int(max(0, min(int(n_triangles), triangles.shape[0])))
         if n > 0:
-            self._raster(vertices, triangles, tri_material, n)
+            self._ensure_capacity(triangles.shape[0])
+            self._setup(vertices, triangles, tri_material, n)
+            self._raster(min(int(self.items_queued[None]), self.queue_capacity))
 
     def add_spheres(self, center, radius, n_spheres):
         n = int(max(0, min(int(n_spheres), center.shape[0])))
@@ -149,11 +159,23 @@ class Spotlight:
         return vec3((0.5 + d.dot(self._right[None]) * k) * res,
                     (0.5 + d.dot(self._up[None]) * k) * res, z)
 
+    def _ensure_capacity(self, n):
+        if getattr(self, "_tri_screen", None) is None or self._tri_screen.shape[0] < n:
+            self._tri_screen = ti.Vector.field(3, f32, (n, 3))  # texel x, y, light depth
+            self._tri_box = ti.Vector.field(4, i32, n)          # x0, y0, chunks per row, -
+            # every triangle's (row, chunk) items, plus room for one that fills the map
+            self.queue_capacity = 4 * n + self.shadow_res * self.shadow_res // CHUNK
+            self._item_triangle = ti.field(i32, self.queue_capacity)
+            self._item_index = ti.field(i32, self.queue_capacity)
+
     @ti.kernel
-    def _raster(self, vertices: ti.template(), triangles: ti.template(),
-                tri_material: ti.template(), n: i32):
+    def _setup(self, vertices: ti.template(), triangles: ti.template(),
+               tri_material: ti.template(), n: i32):
+        """Project each triangle into the map (winding made positive) and queue one work
+        item per row and CHUNK texels of its bounding box."""
         R = ti.static(self.shadow_res)
         near = ti.static(self.near)
+        self.items_queued[None] = 0
         for t in range(n):
             if tri_material[t] != 0:
                 tri = triangles[t]
@@ -163,32 +185,54 @@ class Spotlight:
                 if a.z < near or b.z < near or c.z < near:
                     ti.atomic_add(self.triangles_skipped[None], 1)
                 else:
-                    area = _edge(a.x, a.y, b.x, b.y, c.x, c.y)
-                    if area < 0.0:
+                    if _edge(a.x, a.y, b.x, b.y, c.x, c.y) < 0.0:
                         a, b = b, a
-                        area = -area
-                    if area > 0.0:
-                        lo_x = ti.min(a.x, b.x, c.x)
-                        hi_x = ti.max(a.x, b.x, c.x)
-                        lo_y = ti.min(a.y, b.y, c.y)
-                        hi_y = ti.max(a.y, b.y, c.y)
-                        x0 = ti.cast(ti.ceil(ti.min(ti.max(lo_x - 0.5, -1.0), R + 1.0)), i32)
-                        y0 = ti.cast(ti.ceil(ti.min(ti.max(lo_y - 0.5, -1.0), R + 1.0)), i32)
-                        x1 = ti.cast(ti.floor(ti.min(ti.max(hi_x - 0.5, -1.0), R + 1.0)), i32)
-                        y1 = ti.cast(ti.floor(ti.min(ti.max(hi_y - 0.5, -1.0), R + 1.0)), i32)
-                        x0, y0 = ti.max(x0, 0), ti.max(y0, 0)
-                        x1, y1 = ti.min(x1, R - 1), ti.min(y1, R - 1)
-                        for py in range(y0, y1 + 1):
-                            for px in range(x0, x1 + 1):
-                                fx = px + 0.5
-                                fy = py + 0.5
-                                ea = _edge(b.x, b.y, c.x, c.y, fx, fy)
-                                eb = _edge(c.x, c.y, a.x, a.y, fx, fy)
-                                ec = _edge(a.x, a.y, b.x, b.y, fx, fy)
-                                if ea >= 0.0 and eb >= 0.0 and ec >= 0.0:
-                                    w = (ea / a.z + eb / b.z + ec / c.z) / area
-                                    z = 1.0 / w
-                                    ti.atomic_min(self.depth_bits[px, py], ti.bit_cast(z, i32))
+                    self._tri_screen[t, 0] = a
+                    self._tri_screen[t, 1] = b
+                    self._tri_screen[t, 2] = c
+                    lo = ti.min(a, b, c)
+                    hi = ti.max(a, b, c)
+                    x0 = ti.max(ti.cast(ti.ceil(ti.min(ti.max(lo.x - 0.5, -1.0), R + 1.0)), i32), 0)
+                    y0 = ti.max(ti.cast(ti.ceil(ti.min(ti.max(lo.y - 0.5, -1.0), R + 1.0)), i32), 0)
+                    x1 = ti.min(ti.cast(ti.floor(ti.min(ti.max(hi.x - 0.5, -1.0), R + 1.0)), i32), R - 1)
+                    y1 = ti.min(ti.cast(ti.floor(ti.min(ti.max(hi.y - 0.5, -1.0), R + 1.0)), i32), R - 1)
+                    if x1 >= x0 and y1 >= y0:
+                        chunks = (x1 - x0) // CHUNK + 1
+                        items = chunks * (y1 - y0 + 1)
+                        self._tri_box[t] = ti.Vector([x0, y0, chunks, 0])
+                        base = ti.atomic_add(self.items_queued[None], items)
+                        if base + items <= ti.static(self.queue_capacity):
+                            for k in range(items):
+                                self._item_triangle[base + k] = t
+                                self._item_index[base + k] = k
+                        else:
+                            ti.atomic_add(self.triangles_skipped[None], 1)
+
+    @ti.kernel
+    def _raster(self, n_items: i32):
+        """One thread per queued item: CHUNK texels of one row of one triangle, unrolled (an
+        atomic in a runtime loop loses writes on the Vulkan backend under lavapipe)."""
+        for item in range(n_items):
+            t = self._item_triangle[item]
+            k = self._item_index[item]
+            box = self._tri_box[t]
+            py = box[1] + k // box[2]
+            px0 = box[0] + (k % box[2]) * CHUNK
+            a = self._tri_screen[t, 0]
+            b = self._tri_screen[t, 1]
+            c = self._tri_screen[t, 2]
+            area = _edge(a.x, a.y, b.x, b.y, c.x, c.y)
+            fy = py + 0.5
+            if area > 0.0:
+                for o in ti.static(range(CHUNK)):
+                    px = px0 + o
+                    fx = px + 0.5
+                    ea = _edge(b.x, b.y, c.x, c.y, fx, fy)
+                    eb = _edge(c.x, c.y, a.x, a.y, fx, fy)
+                    ec = _edge(a.x, a.y, b.x, b.y, fx, fy)
+                    if px < ti.static(self.shadow_res) and ea >= 0.0 and eb >= 0.0 and ec >= 0.0:
+                        z = area / (ea / a.z + eb / b.z + ec / c.z)
+                        ti.atomic_min(self.depth_bits[px, py], ti.bit_cast(z, i32))
 
     @ti.kernel
     def _spheres(self, center: ti.template(), radius: ti.template(), n: i32):
@@ -221,6 +265,21 @@ class Spotlight:
     @ti.func
     def intensity_at(self):
         return self._params[3]
+
+    @ti.func
+    def irradiance(self, p, normal):
+        """Direct light on a surface at p with unit normal `normal`: I * max(n . l, 0) *
+        visibility, looked up from p lifted along the normal by 1.5 texels (no acne)."""
+        to = self._pos[None] - p
+        dist = to.norm()
+        out = 0.0
+        if dist > 1e-6:
+            n_dot_l = normal.dot(to / dist)
+            if n_dot_l > 0.0:
+                z = ti.max(-to.dot(self._fwd[None]), 1e-6)
+                texel = 2.0 * z * self._params[0] / ti.static(float(self.shadow_res))
+                out = self._params[3] * n_dot_l * self.visibility(p + normal * (1.5 * texel))
+        return out
 
     @ti.func
     def visibility(self, p):

@@ -27,9 +27,9 @@ the Cullip-Neumann method the seed improves on. Same lighting.
 
 Lighting (both methods). Single scattering from a directional key light (`light_dir` points
 from the scene towards the light, as Rasterizer.set_light) with the dust's own shadowing:
-each frame a kernel marches from every cell centre towards the light through the grid (step
-one cell) and stores the light transmittance per cell (`light_transmittance`); samples read
-it trilinearly. Henyey-Greenstein phase (normalised so that the isotropic phase is 1), plus
+each frame the light transmittance per cell (`light_transmittance`) is swept slice by slice
+along the light's dominant axis from the lit face inwards (each slice from the one before
+it, bilinearly; O(cells)); samples read it trilinearly. Henyey-Greenstein phase (normalised so that the isotropic phase is 1), plus
 an ambient term. A sample segment of optical depth dtau = sigma_t * rho * ds adds
 T * (1 - exp(-dtau)) * albedo * colour * (I * T_light * phase + ambient) and multiplies T by
 exp(-dtau). The image is converted sRGB -> linear, composited as bg * T + L, and converted
@@ -76,6 +76,10 @@ class VolumeConfig:
     """A brick is empty when its max density (after density_scale) is at most this."""
     min_transmittance: float = 0.01
     """Early ray termination."""
+    light_stride: int = 4
+    """Slices each cell marches towards the key light before it reads the transmittance
+    swept there (bilinearly): 1 is fastest but blurs the dust's self-shadow most; each
+    interpolation smooths it, so larger strides are sharper and cost proportionally more."""
 
 
 @ti.func
@@ -252,36 +256,69 @@ class VolumeRenderer:
                     ti.atomic_max(self.hull_hi[None][a], b[a])
 
     @ti.func
-    def _near_dust(self, I):
-        """Whether cell I's brick or one of its 26 neighbours is occupied: only such cells are
-        ever read by a sample that carries density, so the light pass skips the rest."""
-        B = ti.static(self.brick)
-        b = I // B
-        nb = ti.Vector(ti.static(self.brick_occupied.shape))
-        near = False
-        for o in ti.static(ti.grouped(ti.ndrange((-1, 2), (-1, 2), (-1, 2)))):
-            c = b + o
-            if _inside(c, nb):
-                if self.brick_occupied[c]:
-                    near = True
-        return near
+    def _slice_lerp(self, k: ti.template(), s, fi, fj):
+        """(light transmittance, density) bilinear at in-slice point (fi, fj) (cell-centre
+        units) of slice s along axis k; points outside the grid are clean lit air (1, 0)."""
+        a1 = ti.static((k + 1) % 3)
+        a2 = ti.static((k + 2) % 3)
+        T, rho = 1.0, 0.0
+        if 0 <= s < ti.static(self.dims[k]):
+            i0 = ti.cast(ti.floor(fi), i32)
+            j0 = ti.cast(ti.floor(fj), i32)
+            wi = fi - i0
+            wj = fj - j0
+            T = 0.0
+            for di, dj in ti.static(ti.ndrange(2, 2)):
+                w = (wi if di == 1 else 1.0 - wi) * (wj if dj == 1 else 1.0 - wj)
+                ii, jj = i0 + di, j0 + dj
+                if 0 <= ii < ti.static(self.dims[a1]) and 0 <= jj < ti.static(self.dims[a2]):
+                    c = ivec3(0)
+                    c[k], c[a1], c[a2] = s, ii, jj
+                    T += w * self.light_transmittance[c]
+                    rho += w * self.grid.density[c]
+                else:
+                    T += w
+        return T, ti.static(self.config.density_scale) * rho
 
     @ti.kernel
-    def _light(self, l: vec3):
-        h = ti.static(self.h)
+    def _light_slice(self, l: vec3, k: ti.template(), s: i32, step: i32):
+        """Light transmittance of slice s (cells with index s along axis k): march m =
+        config.light_stride slices towards the light (ds = h / |l_k| per slice, trapezoid
+        rule on the density where the ray crosses each slice) and multiply by the
+        transmittance already swept at the slice where it stops. Light enters through the
+        grid's faces with T = 1."""
+        a1 = ti.static((k + 1) % 3)
+        a2 = ti.static((k + 2) % 3)
+        m = ti.static(self.config.light_stride)
+        lk = ti.abs(l[k])
+        ds = ti.static(self.h) / lk
         sig = ti.static(self.config.extinction)
-        for I in ti.grouped(self.light_transmittance):
-            transmittance = 1.0
-            if self._near_dust(I):
-                p0 = self.grid._cell_centre(I)
-                t0, t1 = _ray_box(p0, l, self._lower(), self._upper())
-                n = ti.cast(ti.ceil(ti.max(t1, 0.0) / h), i32)
-                ds = ti.max(t1, 0.0) / ti.max(n, 1)
-                tau = 0.0
-                for k in range(n):
-                    tau += self._density(p0 + l * ((k + 0.5) * ds)) * ds
-                transmittance = ti.exp(-sig * tau)
-            self.light_transmittance[I] = transmittance
+        for i, j in ti.ndrange(ti.static(self.dims[a1]), ti.static(self.dims[a2])):
+            c = ivec3(0)
+            c[k], c[a1], c[a2] = s, i, j
+            rho = ti.static(self.config.density_scale) * self.grid.density[c]
+            tau = 0.0
+            T_end = 1.0
+            for n in ti.static(range(1, m + 1)):
+                T_n, rho_n = self._slice_lerp(k, s + n * step, i + n * l[a1] / lk,
+                                              j + n * l[a2] / lk)
+                tau += 0.5 * (rho + rho_n) * ds
+                rho = rho_n
+                T_end = T_n
+            self.light_transmittance[c] = T_end * ti.exp(-sig * tau)
+
+    def _light(self, l):
+        """Per-cell transmittance of the dust towards the key light: one sweep of slices
+        along the light's dominant axis, from the lit face inwards, each slice from those
+        already done (O(cells * light_stride), where marching from every cell to the
+        boundary would be O(cells * cells per side))."""
+        k = int(np.argmax(np.abs(l)))
+        step = 1 if l[k] > 0 else -1
+        n = self.dims[k]
+        order = range(n - 1, -1, -1) if step > 0 else range(n)
+        lv = vec3(*l)
+        for s in order:
+            self._light_slice(lv, k, s, step)
 
     @ti.kernel
     def _spot_light(self, spot: ti.template()):
@@ -492,7 +529,7 @@ class VolumeRenderer:
         if int(self.bricks_nonempty[None]) == 0:
             self._clear()
             return
-        self._light(vec3(*l))
+        self._light(l)
         spot = 0 if spotlight is None else spotlight
         if spotlight is not None:
             self._spot_light(spotlight)

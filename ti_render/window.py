@@ -20,13 +20,14 @@ SIM_BUDGET_MS = 60.0
 
 
 class WindowApp:
-    def __init__(self, scene, res=(640, 360), seed=0, headless=False):
+    def __init__(self, scene, res=(640, 360), seed=0, headless=False, look=None):
         self.res, self.seed = res, seed
         self.window = ti.ui.Window(f"destruction - {scene.name}", res, vsync=False,
                                    show_window=not headless)
         self.canvas = self.window.get_canvas()
         self.gui = self.window.get_gui()
-        self.shot = Shot(scene, res=res, seed=seed)
+        self.look = look or {}
+        self.shot = Shot(scene, res=res, seed=seed, **self.look)
         self.headless = headless  # GGUI has no input events without a shown window
         self.paused = False
         self.drag_from = None
@@ -35,7 +36,7 @@ class WindowApp:
     def switch_scene(self, index):
         names = list(SCENES)
         if index < len(names) and names[index] != self.shot.scene.name:
-            self.shot = Shot(SCENES[names[index]], res=self.res, seed=self.seed)
+            self.shot = Shot(SCENES[names[index]], res=self.res, seed=self.seed, **self.look)
 
     def handle_events(self):
         w = self.window

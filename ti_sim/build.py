@@ -51,7 +51,7 @@ def dust_grid_for(config, packing):
     hi = packing.positions.max(0) + config.padding
     lo[1] = 0.0
     hi[1] = max(hi[1], config.height)
-    return DustGrid(config, lo, hi)
+    return DustGrid(config, lo, hi, closed=config.room)
 
 
 SETTLE_VERSION = 1

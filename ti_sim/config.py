@@ -214,6 +214,11 @@ class DustConfig:
     """Air velocity lost per second as a fraction, 1/s."""
     dust_per_joule: float = 2.0e-5
     """Dust mass released per joule of bond energy released when a bond breaks, kg/J."""
+    room: bool = False
+    """Walls on every face of the domain (an indoor scene) instead of open sides and top."""
+    haze: float = 0.0
+    """Dust already in the air at the start, kg/m^3, uniform (a hazy room shows light shafts
+    before anything breaks); booked as injected mass."""
 
     def __post_init__(self):
         owner = "dust"
@@ -225,6 +230,6 @@ class DustConfig:
             raise ConfigError(f"dust.pressure_solver must be 'jacobi' or 'rbgs', got {self.pressure_solver!r}.")
         for name in ("padding", "height"):
             _positive(owner, name, getattr(self, name))
-        for name in ("vorticity", "dissipation", "velocity_damping", "dust_per_joule"):
+        for name in ("vorticity", "dissipation", "velocity_damping", "dust_per_joule", "haze"):
             _in_range(owner, name, getattr(self, name), 0.0, 1e6)
         _in_range(owner, "buoyancy", self.buoyancy, -1e6, 1e6)

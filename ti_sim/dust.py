@@ -64,6 +64,7 @@ class DustGrid:
         self.conserve_mass = bool(conserve_mass)
         self.last_residual = 0.0
         self._allocate()
+        self.clear()
 
     def _allocate(self):
         n = self.dims
@@ -246,7 +247,7 @@ class DustGrid:
 
     # ------------------------------------------------------------------ host API
     def has_dust(self) -> bool:
-        """Whether anything was ever deposited (one read of a 0-D counter)."""
+        """Whether the air holds haze or ever got a deposit (one read of a 0-D counter)."""
         return int(self.deposit_count[None]) > 0
 
     def total_mass(self) -> float:
@@ -272,13 +273,19 @@ class DustGrid:
         return float(self.divergence_max_after[None])
 
     def clear(self):
-        """Empty the air: zero density, velocity, pressure, sources and the ledger."""
-        for f in (self.density, self.velocity, self.pressure, self.pressure_next,
+        """Back to the initial air: still, holding only the config's haze; sources and the
+        ledger zeroed (the haze is booked as injected)."""
+        for f in (self.velocity, self.pressure, self.pressure_next,
                   self.source_mass, self.source_momentum, self.solid, self.solid_velocity):
             f.fill(0)
         for f in (self.deposit_count, self.mass_injected, self.mass_removed_by_dissipation,
                   self.mass_outflow, self.mass_advection_error):
             f[None] = 0
+        haze = float(self.config.haze)
+        self.density.fill(haze)
+        if haze > 0.0:
+            self.mass_injected[None] = haze * self.cell_volume * math.prod(self.dims)
+            self.deposit_count[None] = 1
         self.last_residual = 0.0
 
     def mark_solids(self, world):
