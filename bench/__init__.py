@@ -9,17 +9,10 @@ SUITES = ("sim", "dust", "debris", "volume")
 
 
 def run_suite(name: str, args) -> int:
-    """Run the suite called `name` (main.py's argparse only lets known names through)."""
-    if name == "sim":
-        from bench import sim
-        return sim.run(args)
-    if name == "debris":
-        from bench import debris
-        return debris.run(args)
-    if name == "volume":
-        from bench import volume
-        return volume.run(args)
-    if name == "dust":
-        from bench import dust
-        return dust.run(args)
-    raise ValueError(f"unknown benchmark suite {name!r}; known: {', '.join(SUITES)}.")
+    """Run the suite called `name` (main.py's argparse only lets known names through); the
+    exit status (suites that return their results dict succeeded)."""
+    import importlib
+    if name not in SUITES:
+        raise ValueError(f"unknown benchmark suite {name!r}; known: {', '.join(SUITES)}.")
+    result = importlib.import_module(f"bench.{name}").run(args)
+    return result if isinstance(result, int) else 0

@@ -108,6 +108,16 @@ class Shot:
 
     def draw(self):
         """Render the current state into `raster.image` (and `raster.depth`)."""
+        self.draw_opaque()
+        if self.volume is not None and self.world.dust.has_dust():
+            start = time.perf_counter()
+            self.volume.render(self.camera, self.raster, samples=self.volume_samples,
+                               light_dir=self.lighting.sun_direction, spotlight=self.spotlight)
+            ti.sync()
+            self.ms["volume"] = 1e3 * (time.perf_counter() - start)
+
+    def draw_opaque(self):
+        """Fragments, debris, balls and ground (with their shadows) into `raster`."""
         start = time.perf_counter()
         self.fragments.update()
         if self.world.crushing:
@@ -124,12 +134,6 @@ class Shot:
                            spotlight=self.spotlight)
         ti.sync()
         self.ms["raster"] = 1e3 * (time.perf_counter() - start)
-        if self.volume is not None and self.world.dust.has_dust():
-            start = time.perf_counter()
-            self.volume.render(self.camera, self.raster, samples=self.volume_samples,
-                               light_dir=self.lighting.sun_direction, spotlight=self.spotlight)
-            ti.sync()
-            self.ms["volume"] = 1e3 * (time.perf_counter() - start)
 
     def frame(self):
         self.step()
