@@ -12,9 +12,10 @@ import time
 
 os.environ.setdefault("TI_LOG_LEVEL", "error")  # before taichi is imported: no banner on stdout
 
+from bench import SUITES
 from scenes import DEFAULT_SCENE, SCENES, get_scene
 from ti_render.output import FrameWriter, OutputError, check_image_path, check_writable
-from ti_sim.config import ConfigError, replace
+from ti_sim.config import CONTROL_MODES, ConfigError, replace
 
 ARCHS = ("cpu", "vulkan", "cuda", "gpu")
 FALLBACK_FRAMES = 90
@@ -148,7 +149,7 @@ def check_stats_path(path):
 
 
 def cmd_render(args):
-    scene = scene_named(args.scene, args.dt)
+    scene = scene_named(args.scene, args.dt, args.control)
     res = parse_res(args.res)
     check_stats_path(args.stats)
     check_writable(args.out)
@@ -162,14 +163,17 @@ def look_options(args) -> dict:
     return {"volume_method": args.volume, "volume_samples": args.volume_samples}
 
 
-def scene_named(name, dt=None):
-    """The scene called `name`, with the substep overridden when --dt is given."""
+def scene_named(name, dt=None, control=None):
+    """The scene called `name`, with the substep and the control mode overridden when --dt
+    and --control are given."""
     try:
         scene = get_scene(name)
     except ValueError as err:
         raise UsageError(str(err)) from None
     if dt is not None:
         scene = dataclasses.replace(scene, solver=replace(scene.solver, dt=dt))
+    if control is not None:
+        scene = dataclasses.replace(scene, control=replace(scene.control, mode=control))
     return scene
 
 
@@ -181,7 +185,7 @@ def display_problem():
 
 
 def cmd_run(args):
-    scene = scene_named(args.scene, args.dt)
+    scene = scene_named(args.scene, args.dt, args.control)
     res = parse_res(args.res)
     if args.screenshot:
         check_image_path(args.screenshot)
@@ -222,6 +226,9 @@ def build_parser():
         p.add_argument("--seed", default=0, type=non_negative_int, help="packing and jitter seed")
         p.add_argument("--dt", default=None, type=float,
                        help="substep in seconds (default: derived from the stability limit)")
+        p.add_argument("--control", default=None, choices=CONTROL_MODES,
+                       help="how the brittleness map sets spring strengths: the hierarchy, "
+                            "flat (by colour), or none (default: the scene's)")
         p.add_argument("--volume", default="hull", choices=("hull", "slices"),
                        help="dust renderer: the hull ray marcher (default) or the slice baseline")
         p.add_argument("--volume-samples", default=None, type=positive_int,
@@ -245,7 +252,7 @@ def build_parser():
     sub.add_parser("scenes", help="list the scenes")
 
     bench = sub.add_parser("bench", help="benchmarks (results in bench/results/)")
-    bench.add_argument("suite", choices=("sim", "dust", "debris", "volume"), help="which benchmark")
+    bench.add_argument("suite", choices=SUITES, help="which benchmark")
     bench.add_argument("--arch", default="cpu", choices=ARCHS)
     bench.add_argument("--sizes", default="1000,4000,16000,64000", help="element counts")
     bench.add_argument("--repeats", type=positive_int, default=5)

@@ -5,7 +5,7 @@ format of shared/CONTRACTS.md. Suites run their measurements in fresh subprocess
 this module imports nothing heavy.
 """
 
-SUITES = ("sim", "dust", "debris", "volume")
+SUITES = ("sim", "dust", "debris", "volume", "control")
 
 
 def run_suite(name: str, args) -> int:

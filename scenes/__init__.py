@@ -1,7 +1,8 @@
 """Built-in scenes by name; keys 1..9 in the window follow this order."""
-from scenes import drop, pillar, spotlight, wall
+from scenes import drop, pillar, spotlight, statue, wall
 
-SCENES = {scene.name: scene for scene in (wall.SCENE, drop.SCENE, pillar.SCENE, spotlight.SCENE)}
+SCENES = {scene.name: scene for scene in (wall.SCENE, drop.SCENE, pillar.SCENE,
+                                              spotlight.SCENE, statue.SCENE)}
 DEFAULT_SCENE = "wall"
 
 

@@ -9,7 +9,8 @@ import numpy as np
 import trimesh
 
 from ti_render.raster import SKY_HORIZON, SKY_ZENITH
-from ti_sim.config import CrushConfig, DustConfig, MaterialConfig, Projectile, SolverConfig
+from ti_sim.config import (ControlConfig, CrushConfig, DustConfig, MaterialConfig, Projectile,
+                           SolverConfig)
 
 
 @dataclass(frozen=True)
@@ -52,6 +53,8 @@ class Scene:
     crush: CrushConfig = field(default_factory=CrushConfig)
     """Crushing into debris and dust; off unless the scene turns it on."""
     dust: DustConfig = field(default_factory=DustConfig)
+    control: ControlConfig = field(default_factory=ControlConfig)
+    """Brittleness map and strength hierarchy; off ('none') unless the scene sets them."""
     projectiles: tuple = ()
     """Projectile throws with their times."""
     settle_time: float = 0.0

@@ -43,7 +43,7 @@ class Shot:
                  volume_samples=None):
         self.scene, self.res, self.seed, self.fps = scene, tuple(res), seed, fps
         built = build_world(scene, seed=seed)
-        self.packing, self.world = built.packing, built.world
+        self.packing, self.world, self.control = built.packing, built.world, built.control
         self.fragments = FragmentMesh(self.packing, self.world,
                                       debris_triangles=DEBRIS_TRIANGLES if self.world.crushing else 0)
         self.raster = Rasterizer(self.res, max_vertices=self.fragments.capacity_vertices,
@@ -78,6 +78,18 @@ class Shot:
     def home_camera(self):
         s = self.scene
         return Camera(eye=s.camera_eye, target=s.camera_target, fov_y_deg=s.camera_fov)
+
+    def set_control(self, mode, p0, pH, exponent, impact_speed=None):
+        """New strength multipliers (and a new speed for the scene's projectiles), applied from
+        the next reset; nothing is rebuilt or recompiled."""
+        self.world.set_strength_scale(self.control.scale(mode=mode, p0=p0, pH=pH, exponent=exponent))
+        if impact_speed is not None:
+            thrown = []
+            for p in self.scene.projectiles:
+                v = np.asarray(p.velocity, np.float64)
+                v = v * (impact_speed / max(np.linalg.norm(v), 1e-9))
+                thrown.append(dataclasses.replace(p, velocity=tuple(map(float, v))))
+            self.schedule = ProjectileSchedule(thrown)
 
     def reset(self):
         self.world.reset()

@@ -1,8 +1,10 @@
 """The interactive GGUI window: shows the Shot's image and turns input into actions.
 
 Left click throws a ball toward the cursor; right-drag orbits, middle-drag pans, +/- (or
-Page Up/Down) zoom; Space pauses, R resets, 1..9 switch scenes, Esc quits. GGUI reports no
-mouse-wheel events, so zoom is on the keyboard.
+Page Up/Down) zoom; Space pauses, R resets, 1..9 switch scenes, O cycles the overlays
+(brittleness, bond level, broken bonds by mode), Esc quits. GGUI reports no mouse-wheel
+events, so zoom is on the keyboard. Scenes with a brittleness map get a control panel: the
+mode, p0, pH, n and the impact speed, applied on reset without recompiling.
 """
 import time
 
@@ -11,6 +13,7 @@ import taichi as ti
 
 from scenes import SCENES
 
+from .overlay import Overlay
 from .shot import Shot
 
 ORBIT_SPEED = 4.0  # radians per window width dragged
@@ -27,16 +30,24 @@ class WindowApp:
         self.canvas = self.window.get_canvas()
         self.gui = self.window.get_gui()
         self.look = look or {}
-        self.shot = Shot(scene, res=res, seed=seed, **self.look)
+        self.open_shot(scene)
         self.headless = headless  # GGUI has no input events without a shown window
         self.paused = False
         self.drag_from = None
         self.fps = 0.0
 
+    def open_shot(self, scene):
+        self.shot = Shot(scene, res=self.res, seed=self.seed, **self.look)
+        self.overlay = Overlay(self.shot.world, self.shot.control)
+        c = scene.control
+        speeds = [float(np.linalg.norm(p.velocity)) for p in scene.projectiles]
+        self.controls = {"mode": c.mode, "p0": c.p0, "pH": c.pH, "exponent": c.exponent,
+                         "speed": speeds[0] if speeds else 0.0}
+
     def switch_scene(self, index):
         names = list(SCENES)
         if index < len(names) and names[index] != self.shot.scene.name:
-            self.shot = Shot(SCENES[names[index]], res=self.res, seed=self.seed, **self.look)
+            self.open_shot(SCENES[names[index]])
 
     def handle_events(self):
         w = self.window
@@ -48,6 +59,8 @@ class WindowApp:
                 self.paused = not self.paused
             elif key in ("r", "R"):
                 self.shot.reset()
+            elif key in ("o", "O"):
+                self.overlay.cycle()
             elif key in ("=", "+", "PageUp"):
                 self.shot.camera.zoom(1.0 / ZOOM_STEP)
             elif key in ("-", "_", "PageDown"):
@@ -88,7 +101,25 @@ class WindowApp:
                    f"raster {ms['raster']:.1f}  volume {ms['volume']:.1f} ms")
             if s.elements_crushed or s.debris_alive:
                 g.text(f"crushed {s.elements_crushed}   debris {s.debris_alive}   dust {s.mass_dust:.2f} kg")
-            g.text("click: throw  RMB: orbit  +/-: zoom  space R 1-9 Esc")
+            g.text(f"overlay (O): {self.overlay.name}")
+            g.text("click: throw  RMB: orbit  +/-: zoom  space R O 1-9 Esc")
+        if self.shot.control.brittleness is not None:
+            self.control_panel()
+
+    def control_panel(self):
+        """Control mode and strengths; they take effect on reset (no recompile)."""
+        c = self.controls
+        with self.gui.sub_window("control (applied on reset)", 0.74, 0.01, 0.25, 0.42) as g:
+            modes = ("hierarchy", "flat", "none")
+            if g.button(f"mode: {c['mode']}"):
+                c["mode"] = modes[(modes.index(c["mode"]) + 1) % len(modes)]
+            c["p0"] = g.slider_float("p0", c["p0"], 0.05, 3.0)
+            c["pH"] = max(c["p0"], g.slider_float("pH", c["pH"], 0.05, 5.0))
+            c["exponent"] = g.slider_float("n", c["exponent"], 0.25, 4.0)
+            c["speed"] = g.slider_float("impact m/s", c["speed"], 0.5, 40.0)
+            if g.button("apply and reset"):
+                self.shot.set_control(c["mode"], c["p0"], c["pH"], c["exponent"], c["speed"])
+                self.shot.reset()
 
     def loop(self, max_frames=None, screenshot=None):
         frames = 0
@@ -100,6 +131,7 @@ class WindowApp:
                 self.shot.step(max_substeps=self.substep_budget())
             self.shot.draw()
             self.canvas.set_image(self.shot.raster.image)
+            self.overlay.draw(self.window, self.canvas, self.shot.camera, self.res[0] / self.res[1])
             now = time.perf_counter()
             self.fps = 0.9 * self.fps + 0.1 / max(now - last, 1e-6) if frames else 1.0 / max(now - last, 1e-6)
             last = now

@@ -51,10 +51,16 @@ def bond_constants(packing, material, mass, inertia, strength_scale=None):
         "stiffness": f32(np.stack([k_n, k_s, k_b, k_t], 1)),
         "damping": f32(2.0 * zeta * np.stack([np.sqrt(m_eff * k_n), np.sqrt(m_eff * k_s),
                                                np.sqrt(i_eff * k_b), np.sqrt(i_eff * k_t)], 1)),
-        # break limits: tensile strain, shear strain, bending angle, twist angle (times p)
-        "limit": f32(np.stack([material.tensile_strain_limit * scale, material.shear_strain_limit * scale,
-                               material.bending_angle_limit * scale, material.twist_angle_limit * scale], 1)),
+        "limit": break_limits(material, scale),
     }
+
+
+def break_limits(material, scale) -> np.ndarray:
+    """(B, 4) float32 break limits: tensile strain, shear strain, bending angle, twist angle,
+    each times the bond's multiplier p (`scale`, (B,))."""
+    base = np.array([material.tensile_strain_limit, material.shear_strain_limit,
+                     material.bending_angle_limit, material.twist_angle_limit])
+    return np.ascontiguousarray(np.asarray(scale, np.float64)[:, None] * base, dtype=np.float32)
 
 
 def stability_omega(packing, bonds, mass, inertia, contact_stiffness):

@@ -6,6 +6,8 @@ import numpy as np
 
 from .cache import cached
 from .config import ConfigError
+from .control import ControlPlan
+from .control import plan as plan_control
 from .packing import Packing, PackingError, pack_mesh
 from .world import World
 
@@ -19,12 +21,14 @@ class Built:
     scene: object
     packing: Packing
     world: World
+    control: ControlPlan
 
 
-def build_packing(scene, seed: int = 0, with_pieces: bool = True, spacing: float | None = None) -> Packing:
+def build_packing(scene, seed: int = 0, with_pieces: bool = True, spacing: float | None = None,
+                  mesh=None) -> Packing:
     """The scene's packing (cached on disk); a bad mesh raises ConfigError with one sentence."""
     try:
-        mesh = scene.mesh()
+        mesh = scene.mesh() if mesh is None else mesh
         return pack_mesh(mesh, spacing or scene.spacing, seed=seed, with_pieces=with_pieces,
                          cache_dir=os.path.join(CACHE_DIR, "packing"))
     except PackingError as err:
@@ -34,14 +38,17 @@ def build_packing(scene, seed: int = 0, with_pieces: bool = True, spacing: float
 def build_world(scene, seed: int = 0, with_pieces: bool = True, spacing: float | None = None,
                 material=None, solver=None) -> Built:
     """Packing plus World for `scene`; projectiles are thrown later by the scheduler."""
-    packing = build_packing(scene, seed, with_pieces, spacing)
+    mesh = scene.mesh()
+    packing = build_packing(scene, seed, with_pieces, spacing, mesh=mesh)
+    control = plan_control(scene.control, mesh, packing, spacing or scene.spacing)
     material, solver = material or scene.material, solver or scene.solver
     anchored = scene.anchored(packing.positions)
     dust = dust_grid_for(scene.dust, packing) if scene.dust.enabled else None
-    world = World(packing, material, solver, kinematic=anchored, crush=scene.crush, dust=dust, seed=seed)
+    world = World(packing, material, solver, kinematic=anchored, strength_scale=control.scale(),
+                  crush=scene.crush, dust=dust, seed=seed)
     if scene.settle_time > 0.0:
         settle_in_place(world, packing, anchored, scene.settle_time)
-    return Built(scene=scene, packing=packing, world=world)
+    return Built(scene=scene, packing=packing, world=world, control=control)
 
 
 def dust_grid_for(config, packing):

@@ -233,3 +233,47 @@ class DustConfig:
         for name in ("vorticity", "dissipation", "velocity_damping", "dust_per_joule", "haze"):
             _in_range(owner, name, getattr(self, name), 0.0, 1e6)
         _in_range(owner, "buoyancy", self.buoyancy, -1e6, 1e6)
+
+
+CONTROL_MODES = ("hierarchy", "flat", "none")
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    """Where an object breaks: a brittleness map steering a hierarchy of spring strengths
+    (seed section 3, ti_sim/control.py). `mode` 'none' ignores the map."""
+
+    mode: str = "none"
+    """'hierarchy' (p by the bond's level), 'flat' (p by the map colour directly) or 'none'."""
+    map: str | None = None
+    """Image file painted red = hard, blue = brittle (or greyscale = brittleness), projected
+    along map_axis over the object's bounds; None takes the mesh's vertex colours or texture."""
+    map_axis: str = "z"
+    """Projection axis of the map: 'x', 'y' or 'z'."""
+    p0: float = 0.4
+    """Multiplier of the break limits of bonds cut at the coarsest level (h = 0)."""
+    pH: float = 1.6
+    """Multiplier at the finest level (h = H) and of bonds never separated."""
+    exponent: float = 2.0
+    """n in p = p0 + (pH - p0) (h / H)^n."""
+    levels: int = 6
+    """H, the depth of the hierarchy."""
+    hard_cutoff: float = 0.35
+    """Elements with brittleness below this are hard: hard groups are not split, and the
+    measures count the hard regions they form."""
+
+    def __post_init__(self):
+        owner = "control"
+        if self.mode not in CONTROL_MODES:
+            raise ConfigError(f"control.mode must be one of {', '.join(CONTROL_MODES)}, got {self.mode!r}.")
+        if self.map_axis not in ("x", "y", "z"):
+            raise ConfigError(f"control.map_axis must be 'x', 'y' or 'z', got {self.map_axis!r}.")
+        _positive(owner, "p0", self.p0)
+        _positive(owner, "pH", self.pH)
+        if self.p0 > self.pH:
+            raise ConfigError(f"control.p0 must not exceed control.pH (coarse boundaries break "
+                              f"first), got p0={self.p0!r} and pH={self.pH!r}.")
+        _positive(owner, "exponent", self.exponent)
+        if not (isinstance(self.levels, int) and 1 <= self.levels <= 24):
+            raise ConfigError(f"control.levels must be an integer in [1, 24], got {self.levels!r}.")
+        _in_range(owner, "hard_cutoff", self.hard_cutoff, 0.0, 1.0)

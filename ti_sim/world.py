@@ -277,6 +277,12 @@ class World:
             self.crushed_count[None] = 0
             self.mass_to_dust[None] = 0.0
 
+    def set_strength_scale(self, scale):
+        """New per-bond multipliers p of the break limits, (B,) or None for p = 1; no
+        recompile (the window's control sliders apply them on reset)."""
+        scale = np.ones(self.n_bonds) if scale is None else scale
+        self.limit.from_numpy(bondlib.break_limits(self.material, scale))
+
     def settle(self, duration: float, damping_rate: float) -> dict:
         """Let the object come to rest under gravity (bonds unbreakable, heavy damping) and make
         that the state `reset` returns to: a scene then starts in static equilibrium instead of

@@ -1,0 +1,115 @@
+"""Control of the broken shape (ti_sim/control.py): the map, the hierarchy and the measures on
+synthetic cases with known answers."""
+import numpy as np
+import pytest
+
+from ti_sim.config import ConfigError
+from ti_sim.control import (brittleness_from_pixels, fragments, hard_regions, hierarchy_levels,
+                            load_map, project_map, report, strength_scale)
+
+
+def lattice(nx, ny, nz, spacing=0.1):
+    """Cubic lattice of element centres with face-neighbour bonds (i < j)."""
+    idx = np.arange(nx * ny * nz).reshape(nx, ny, nz)
+    g = np.stack(np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij"), -1)
+    positions = (g.reshape(-1, 3) + 0.5) * spacing
+    bonds = []
+    for axis in range(3):
+        a = np.take(idx, np.arange(idx.shape[axis] - 1), axis=axis).ravel()
+        b = np.take(idx, np.arange(1, idx.shape[axis]), axis=axis).ravel()
+        bonds.append(np.stack([a, b], 1))
+    bonds = np.sort(np.concatenate(bonds), axis=1)
+    return positions, bonds
+
+
+def test_colour_and_grey_maps_read_by_the_convention():
+    red, blue = (255, 0, 0), (0, 0, 255)
+    rgb = np.array([[red, blue, (128, 0, 128)]], np.uint8)
+    assert np.allclose(brittleness_from_pixels(rgb, "t"), [[0.0, 1.0, 0.5]], atol=1e-2)
+    grey = np.array([[0, 64, 255]], np.uint8)
+    assert np.allclose(brittleness_from_pixels(grey, "t"), [[0.0, 64 / 255, 1.0]])
+    # a greyscale picture saved as RGB reads as grey, not as purple
+    grey_rgb = np.repeat(grey[..., None], 3, axis=2)
+    assert np.allclose(brittleness_from_pixels(grey_rgb, "t"), brittleness_from_pixels(grey, "t"))
+
+
+def test_bad_maps_are_one_sentence_errors(tmp_path):
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_map(str(tmp_path / "missing.png"))
+    junk = tmp_path / "junk.png"
+    junk.write_bytes(b"not an image at all")
+    with pytest.raises(ConfigError, match="is not an image"):
+        load_map(str(junk))
+    with pytest.raises(ConfigError, match="empty"):
+        brittleness_from_pixels(np.zeros((0, 5), np.uint8), "t")
+    with pytest.raises(ConfigError, match="single 2D picture"):
+        brittleness_from_pixels(np.zeros((4, 4, 7), np.uint8), "t")
+
+
+def test_projection_averages_over_the_footprint():
+    """Left half of the image hard, right half brittle, projected along z over [0, 1]^2."""
+    img = np.zeros((100, 100))
+    img[:, 50:] = 1.0
+    positions = np.array([[0.2, 0.5, 0.0], [0.8, 0.5, 0.0], [0.5, 0.5, 0.0]])
+    radii = np.array([0.05, 0.05, 0.1])
+    b = project_map(img, positions, radii, "z", (0, 0, -1), (1, 1, 1))
+    assert b[0] == pytest.approx(0.0) and b[1] == pytest.approx(1.0)
+    assert b[2] == pytest.approx(0.5, abs=0.06)     # straddles the edge: the average
+    with pytest.raises(ConfigError, match="axis"):
+        project_map(img, positions, radii, "w", (0, 0, 0), (1, 1, 1))
+
+
+def two_region_case(levels=5):
+    """A 16 x 8 x 2 bar: the left half hard (b = 0.1), the right half brittle (b = 0.9)."""
+    positions, bonds = lattice(16, 8, 2)
+    b = np.where(positions[:, 0] < 0.8, 0.1, 0.9).astype(np.float32)
+    bond_levels, labels = hierarchy_levels(positions, bonds, b, levels, spacing=0.1)
+    return positions, bonds, b, bond_levels, labels
+
+
+def test_hierarchy_levels_in_range_and_respect_the_map():
+    levels = 5
+    positions, bonds, b, bond_levels, labels = two_region_case(levels)
+    assert bond_levels.shape == (len(bonds),)
+    assert bond_levels.min() >= 0 and bond_levels.max() <= levels
+    hard = b < 0.5
+    inside_hard = hard[bonds[:, 0]] & hard[bonds[:, 1]]
+    inside_brittle = ~hard[bonds[:, 0]] & ~hard[bonds[:, 1]]
+    across = hard[bonds[:, 0]] != hard[bonds[:, 1]]
+    # the hard region stays one group down to the finest level: its bonds are never cut
+    assert np.all(bond_levels[inside_hard] == levels)
+    assert len(np.unique(labels[levels][hard])) == 1
+    # the brittle region is split to every level and its boundary with the hard one is cut
+    # early (the first cut runs through the brittle side next to the hard half)
+    assert len(np.unique(labels[levels][~hard])) >= 2 ** (levels - 1)
+    assert bond_levels[inside_brittle].min() <= 1
+    assert bond_levels[across].max() <= 1
+    # p: coarse cuts weakest, never-cut bonds strongest
+    p = strength_scale("hierarchy", bond_levels, None, 0.4, 1.6, 2.0, levels)
+    assert np.all(p[inside_hard] == pytest.approx(1.6))
+    assert p.min() == pytest.approx(0.4)
+    bond_b = 0.5 * (b[bonds[:, 0]] + b[bonds[:, 1]])
+    flat = strength_scale("flat", bond_levels, bond_b, 0.4, 1.6, 2.0, levels)
+    assert flat[inside_hard] == pytest.approx(1.6 - 1.2 * 0.1)
+    assert flat[inside_brittle] == pytest.approx(1.6 - 1.2 * 0.9)
+    assert np.all(strength_scale("none", bond_levels, bond_b, 0.4, 1.6, 2.0, levels) == 1.0)
+
+
+def test_fragments_and_report_on_a_cut_bar():
+    positions, bonds, b, _, _ = two_region_case()
+    intact = np.ones(len(bonds), bool)
+    # cut the bar across x = 1.2 (inside the brittle half) and break one hard bond
+    cut = (positions[bonds[:, 0], 0] < 1.2) & (positions[bonds[:, 1], 0] > 1.2)
+    intact[cut] = False
+    hard_bond = np.nonzero((b[bonds[:, 0]] < 0.5) & (b[bonds[:, 1]] < 0.5))[0][0]
+    intact[hard_bond] = False
+    labels = fragments(len(positions), bonds, intact)
+    assert len(np.unique(labels)) == 2
+    regions = hard_regions(bonds, b)
+    assert len(regions) == 1 and len(regions[0]) == int((b < 0.5).sum())
+    r = report(bonds, intact, b)
+    assert r["fragments"] == 2
+    assert r["hard_regions_intact"] == 1.0      # one broken bond does not split it
+    n_hard_bonds = int(((b[bonds[:, 0]] < 0.5) & (b[bonds[:, 1]] < 0.5)).sum())
+    assert r["hard_broken_share"] == pytest.approx(1 / n_hard_bonds)
+    assert r["median_fragment_elements"] == pytest.approx(192.0)   # d50 of fragments 192 and 64

@@ -1,0 +1,93 @@
+"""Overlays over the window's image, drawn by GGUI's 3D scene with the Shot's camera:
+element brittleness (blue = brittle, red = hard), bond level in the strength hierarchy (dark =
+coarse, weak; bright = fine, strong) and broken bonds by mode, each as points (elements at
+their centres, bonds at the midpoint of their two elements)."""
+import numpy as np
+import taichi as ti
+
+from ti_sim import bonds as bondlib
+
+KINDS = ("off", "brittleness", "bond level", "broken bonds")
+MODE_COLOURS = {bondlib.MODES[k]: c for k, c in enumerate(
+    [(0.95, 0.3, 0.2), (0.95, 0.8, 0.2), (0.3, 0.8, 0.95), (0.75, 0.4, 0.95), (0.6, 0.6, 0.6)])}
+"""Colour of each break mode (tension, shear, bending, twist, crush)."""
+HIDDEN = -1.0e4
+"""Where points that are not shown go (GGUI draws every point of a field)."""
+
+
+def ramp(t):
+    """Dark blue -> teal -> yellow for t in [0, 1] (bond level)."""
+    t = np.clip(np.asarray(t, np.float64), 0.0, 1.0)[:, None]
+    lo, mid, hi = np.array([0.15, 0.1, 0.45]), np.array([0.1, 0.65, 0.6]), np.array([1.0, 0.9, 0.2])
+    return np.where(t < 0.5, lo + (mid - lo) * 2 * t, mid + (hi - mid) * (2 * t - 1))
+
+
+@ti.data_oriented
+class Overlay:
+    def __init__(self, world, control):
+        self.world, self.kind = world, 0
+        n, nb = world.n_elements, max(world.n_bonds, 1)
+        self.element_points = ti.Vector.field(3, ti.f32, n)
+        self.element_colours = ti.Vector.field(3, ti.f32, n)
+        self.bond_points = ti.Vector.field(3, ti.f32, nb)
+        self.bond_colours = ti.Vector.field(3, ti.f32, nb)
+        self.level_colours = ti.Vector.field(3, ti.f32, nb)
+        self.mode_colours = ti.Vector.field(3, ti.f32, len(bondlib.MODES) + 1)
+        self.has_map = control.brittleness is not None
+        if self.has_map:
+            b = control.brittleness.astype(np.float64)[:, None]
+            red, blue = np.array([0.9, 0.15, 0.1]), np.array([0.15, 0.3, 0.95])
+            self.element_colours.from_numpy((red + (blue - red) * b).astype(np.float32))
+            level = control.bond_levels / control.config.levels
+            self.level_colours.from_numpy(ramp(level).astype(np.float32))
+        colours = np.zeros((len(bondlib.MODES) + 1, 3), np.float32)
+        for k, name in enumerate(bondlib.MODES):
+            colours[k + 1] = MODE_COLOURS[name]
+        self.mode_colours.from_numpy(colours)
+        self.radius = 0.35 * float(world.min_radius)
+
+    @property
+    def name(self):
+        return KINDS[self.kind]
+
+    def cycle(self):
+        self.kind = (self.kind + 1) % len(KINDS)
+        if not self.has_map and KINDS[self.kind] in ("brittleness", "bond level"):
+            self.kind = KINDS.index("broken bonds")
+
+    @ti.kernel
+    def _update(self, world: ti.template(), kind: ti.i32):
+        for i in self.element_points:
+            self.element_points[i] = world.rest_position[i] + world.u[i]
+        for b in self.bond_points:
+            pair = world.bond_pair[b]
+            mid = 0.5 * (world.rest_position[pair[0]] + world.u[pair[0]]
+                         + world.rest_position[pair[1]] + world.u[pair[1]])
+            state = world.bond_state[b]
+            if kind == 2:
+                self.bond_colours[b] = self.level_colours[b]
+            else:
+                self.bond_colours[b] = self.mode_colours[state]
+                if state == 0:
+                    mid = ti.Vector([HIDDEN, HIDDEN, HIDDEN])
+            self.bond_points[b] = mid
+
+    def draw(self, window, canvas, camera, aspect):
+        """Draw the current overlay over the canvas (nothing when off)."""
+        if self.kind == 0:
+            return
+        self._update(self.world, self.kind)
+        eye, forward, _, up = camera.basis()
+        gcam = ti.ui.Camera()
+        gcam.position(*map(float, eye))
+        gcam.lookat(*map(float, eye + forward))
+        gcam.up(*map(float, up))
+        gcam.fov(float(camera.fov_y_deg))
+        scene = window.get_scene()
+        scene.set_camera(gcam)
+        scene.ambient_light((1.0, 1.0, 1.0))
+        if self.name == "brittleness":
+            scene.particles(self.element_points, self.radius * 2.0, per_vertex_color=self.element_colours)
+        else:
+            scene.particles(self.bond_points, self.radius, per_vertex_color=self.bond_colours)
+        canvas.scene(scene)
