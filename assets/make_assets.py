@@ -56,12 +56,13 @@ def statue_map(mesh, size=256) -> np.ndarray:
 
 
 def wall_map(size=256) -> np.ndarray:
-    """A hard red disc (0.7 m across, left of centre) in a brittle blue wall (4 x 2.5 m)."""
+    """A hard red disc (0.8 m across, left of where the wall's ball strikes) in a brittle
+    blue wall (4 x 2.5 m, seen along z)."""
     width, height = 4.0, 2.5
     u = -width / 2 + (np.arange(size) + 0.5) / size * width
     v = height - (np.arange(size) + 0.5) / size * height
     X, Y = np.meshgrid(u, v)
-    disc = (X + 0.9) ** 2 + (Y - 1.3) ** 2 < 0.35 ** 2
+    disc = (X + 0.8) ** 2 + (Y - 1.3) ** 2 < 0.4 ** 2
     img = np.zeros((size, size, 3), np.uint8)
     img[disc] = (220, 30, 30)
     img[~disc] = (30, 30, 220)

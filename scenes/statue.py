@@ -1,6 +1,6 @@
 """`statue`: a figure with its arms held out, painted hard in the arms and head and brittle in
 the body, struck in the chest (the seed's Figures 2 and 6: with the hierarchy of strengths the
-arms and head survive whole; with the map applied flat they break)."""
+statue keeps its head and arms; with the map applied flat they break off)."""
 import functools
 import os
 
@@ -10,8 +10,9 @@ from scenes.base import Scene
 from ti_sim.config import ControlConfig, CrushConfig, MaterialConfig, Projectile
 
 ASSETS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "assets")
-SPEED = 10.0
-"""Speed of the scene's ball, m/s (bench control sweeps it)."""
+SPEED = 4.0
+"""Speed of the scene's ball, m/s: a weak impact, where the hierarchy keeps the head and arms
+on the statue and the flat map loses them (bench control sweeps it)."""
 
 
 @functools.lru_cache(maxsize=1)
@@ -46,5 +47,5 @@ SCENE = Scene(
     camera_eye=(1.6, 1.5, -3.4),
     camera_target=(0.0, 0.85, 0.0),
     surface_color=(0.80, 0.78, 0.72),
-    crack_color=(0.92, 0.88, 0.80),
+    crack_color=(0.62, 0.46, 0.36),
 )

@@ -1,8 +1,12 @@
 """`wall`: a brick-red wall anchored at its base, smashed by a steel ball (the default)."""
+import os
+
 import trimesh
 
 from scenes.base import Scene
-from ti_sim.config import CrushConfig, DustConfig, MaterialConfig, Projectile
+from ti_sim.config import ControlConfig, CrushConfig, DustConfig, MaterialConfig, Projectile
+
+MAP = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "assets", "wall_map.png")
 
 WIDTH, HEIGHT, THICKNESS = 4.0, 2.5, 0.3
 
@@ -26,6 +30,8 @@ SCENE = Scene(
     # only the elements the ball hammers crush (a few dozen); the rest breaks by its bonds
     crush=CrushConfig(enabled=True, surface_energy=4.0),
     dust=DustConfig(enabled=True),
+    # a hard disc painted beside where the ball strikes: `--control hierarchy` keeps it whole
+    control=ControlConfig(mode="none", map=MAP, map_axis="z"),
     projectiles=(Projectile(position=(0.3, 1.2, -1.5), velocity=(0.0, 0.3, 8.0), radius=0.4,
                             time=0.05),),
     anchor_below=0.1,

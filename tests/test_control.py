@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from ti_sim.config import ConfigError
-from ti_sim.control import (brittleness_from_pixels, fragments, hard_regions, hierarchy_levels,
+from ti_sim.control import (CUT_CLEARANCE, brittleness_from_pixels, fragments, hard_regions, hierarchy_levels,
                             load_map, project_map, report, strength_scale)
 
 
@@ -79,11 +79,16 @@ def test_hierarchy_levels_in_range_and_respect_the_map():
     # the hard region stays one group down to the finest level: its bonds are never cut
     assert np.all(bond_levels[inside_hard] == levels)
     assert len(np.unique(labels[levels][hard])) == 1
-    # the brittle region is split to every level and its boundary with the hard one is cut
-    # early (the first cut runs through the brittle side next to the hard half)
-    assert len(np.unique(labels[levels][~hard])) >= 2 ** (levels - 1)
-    assert bond_levels[inside_brittle].min() <= 1
-    assert bond_levels[across].max() <= 1
+    # the brittle region is split to more levels, from the first cut on, but no cut comes
+    # within CUT_CLEARANCE spacings of the hard half (x < 0.8): it keeps its surroundings
+    assert len(np.unique(labels[levels][~hard])) >= 2 ** (levels - 2)
+    assert bond_levels[inside_brittle].min() == 0
+    assert np.all(bond_levels[across] == levels)
+    cut = bond_levels < levels
+    midpoints = 0.5 * (positions[bonds[cut, 0], 0] + positions[bonds[cut, 1], 0])
+    # last hard centre x = 0.75; the plane is >= CUT_CLEARANCE spacings past it, a cut bond's
+    # midpoint at most half a spacing before the plane
+    assert midpoints.min() >= 0.75 + CUT_CLEARANCE * 0.1 - 0.05 - 1e-9, midpoints.min()
     # p: coarse cuts weakest, never-cut bonds strongest
     p = strength_scale("hierarchy", bond_levels, None, 0.4, 1.6, 2.0, levels)
     assert np.all(p[inside_hard] == pytest.approx(1.6))
@@ -113,3 +118,54 @@ def test_fragments_and_report_on_a_cut_bar():
     n_hard_bonds = int(((b[bonds[:, 0]] < 0.5) & (b[bonds[:, 1]] < 0.5)).sum())
     assert r["hard_broken_share"] == pytest.approx(1 / n_hard_bonds)
     assert r["median_fragment_elements"] == pytest.approx(192.0)   # d50 of fragments 192 and 64
+
+
+# ------------------------------------------------------------------ the statue, simulated
+WEAK, MEDIUM, STRONG = 4.0, 8.0, 16.0
+
+
+@pytest.fixture(scope="module")
+def statue_trials():
+    """The statue struck at three speeds under the hierarchy and once (weak) under the flat
+    map, each measured 0.4 s later (ti_sim.control.trial; one World for all)."""
+    import dataclasses
+
+    import taichi as ti
+
+    from scenes.statue import SCENE, ball
+    from ti_sim.build import build_world
+    from ti_sim.control import trial
+    ti.init(arch=ti.cpu, random_seed=0, offline_cache=True, log_level=ti.WARN)
+    built = build_world(SCENE)
+    runs = {}
+    for mode, speed in (("hierarchy", WEAK), ("hierarchy", MEDIUM), ("hierarchy", STRONG),
+                        ("flat", WEAK)):
+        runs[mode, speed] = trial(built.world, built.control,
+                                  dataclasses.replace(ball(speed), time=0.0), mode, 0.4)
+        r = runs[mode, speed]
+        print(f"{mode} {speed} m/s: {r['fragments']} fragments, d50 "
+              f"{r['median_fragment_elements']}, hard broken {r['hard_broken_share']:.3f}, "
+              f"intact {r['hard_regions_intact']:.2f}, attached {r['hard_regions_attached']:.2f}")
+    yield runs
+    ti.reset()
+
+
+def test_statue_keeps_head_and_arms_with_the_hierarchy_and_loses_them_flat(statue_trials):
+    """A weak impact: with the hierarchy the head and both arms stay whole and on the statue;
+    with the map applied flat they break off, and the body crumbles into more pieces."""
+    hier, flat = statue_trials["hierarchy", WEAK], statue_trials["flat", WEAK]
+    assert len(hier["hard_regions"]) == 3            # head and two arms
+    assert hier["hard_broken_share"] < 0.01, hier["hard_broken_share"]
+    assert hier["hard_regions_intact"] == 1.0
+    assert hier["hard_regions_attached"] == 1.0
+    assert flat["hard_regions_attached"] < hier["hard_regions_attached"], flat
+    assert flat["fragments"] > 2 * hier["fragments"], (flat["fragments"], hier["fragments"])
+
+
+def test_statue_strong_impact_breaks_smaller(statue_trials):
+    """A strong impact yields small fragments, a weak one only large ones (the element-weighted
+    median fragment size falls over three speeds); the hard regions' own bonds stay below a
+    tenth broken even at the strong impact."""
+    d50 = [statue_trials["hierarchy", s]["median_fragment_elements"] for s in (WEAK, MEDIUM, STRONG)]
+    assert d50[0] > d50[1] > d50[2], d50
+    assert statue_trials["hierarchy", STRONG]["hard_broken_share"] < 0.1

@@ -33,6 +33,10 @@ from .config import ConfigError
 
 HARD_GROUP_BRITTLE_SHARE = 0.02
 """A group whose share of brittle elements is below this counts as hard and is not split."""
+CUT_CLEARANCE = 3.0
+"""A cut is scored by the hardness of the elements within this many spacings of its plane,
+so it keeps that clearance from hard regions: they stay in one group together with the
+brittle material around them (a statue's arm keeps its shoulder)."""
 CUT_BALANCE = 0.2
 """Penalty per unit of |quantile - 0.5| of a cut, against cuts that shave off slivers."""
 CUT_SHORT_AXIS = 0.1
@@ -180,10 +184,12 @@ def _split(points, b, level, levels, spacing, hard_cutoff):
         x = points[:, axis]
         for q in np.linspace(0.05, 0.95, 19):
             cut = float(np.quantile(x, q))
-            near = np.abs(x - cut) < spacing
+            near = np.abs(x - cut) < CUT_CLEARANCE * spacing
             left = x < cut
             if not near.any() or left.all() or not left.any():
                 continue
+            if (~brittle[near]).mean() > HARD_GROUP_BRITTLE_SHARE:
+                continue   # too close to a hard region: it keeps its surroundings
             score = float((1.0 - b[near]).mean()) + CUT_BALANCE * abs(q - 0.5) \
                 + CUT_SHORT_AXIS * (1.0 - extent[axis] / extent.max())
             if score < best_score:
