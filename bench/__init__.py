@@ -5,6 +5,9 @@ format of shared/CONTRACTS.md. Suites run their measurements in fresh subprocess
 this module imports nothing heavy.
 """
 
+import os
+import sys
+
 SUITES = ("sim", "dust", "debris", "volume", "control")
 
 
@@ -16,3 +19,36 @@ def run_suite(name: str, args) -> int:
         raise ValueError(f"unknown benchmark suite {name!r}; known: {', '.join(SUITES)}.")
     result = importlib.import_module(f"bench.{name}").run(args)
     return result if isinstance(result, int) else 0
+
+
+def note(message: str) -> None:
+    """Progress for the reader, on stderr (stdout holds the table)."""
+    print(message, file=sys.stderr, flush=True)
+
+
+def ensure_taichi() -> str:
+    """Initialise Taichi on the CPU unless the caller (the CLI) already did; the arch name."""
+    import taichi as ti
+    from taichi.lang import impl
+    if impl.get_runtime().prog is None:
+        ti.init(arch=ti.cpu, log_level=ti.ERROR, offline_cache=True)
+    return str(impl.current_cfg().arch).split(".")[-1]
+
+
+def machine_name() -> str:
+    """CPU model and usable cores, for the results' `machine`."""
+    import platform
+    model = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    model = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    try:
+        usable = len(os.sched_getaffinity(0))
+    except AttributeError:
+        usable = os.cpu_count()
+    return f"{model}, {usable} cores"

@@ -12,10 +12,10 @@ import dataclasses
 import datetime
 import json
 import os
-import platform
 import sys
 import time
 
+from bench import ensure_taichi, machine_name, note
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RESULTS = os.path.join(ROOT, "bench", "results")
 SPEEDS = (4.0, 8.0, 16.0, 24.0)
@@ -23,16 +23,6 @@ MODES = ("hierarchy", "flat")
 DURATION = 0.4
 
 
-def note(message):
-    print(message, file=sys.stderr, flush=True)
-
-
-def ensure_taichi():
-    import taichi as ti
-    from taichi.lang import impl
-    if impl.get_runtime().prog is None:
-        ti.init(arch=ti.cpu, log_level=ti.ERROR, offline_cache=True)
-    return str(impl.current_cfg().arch).split(".")[-1]
 
 
 def measure(built, projectile, mode):
@@ -65,7 +55,7 @@ def run(args=None):
     wall = build_world(get_scene("wall"))
     rows += [measure(wall, wall.scene.projectiles[0], mode) for mode in MODES + ("none",)]
     os.makedirs(RESULTS, exist_ok=True)
-    out = {"suite": "control", "arch": arch, "machine": platform.processor() or platform.machine(),
+    out = {"suite": "control", "arch": arch, "machine": machine_name(),
            "when": datetime.datetime.now().isoformat(timespec="seconds"), "scene": SCENE.name,
            "elements": built.world.n_elements, "bonds": built.world.n_bonds,
            "control_config": dataclasses.asdict(SCENE.control), "rows": rows}

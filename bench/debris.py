@@ -12,7 +12,8 @@ import time
 
 import numpy as np
 
-from bench.sim import RESULTS, machine_name, note
+from bench import machine_name, note
+from bench.sim import RESULTS
 
 SIZES = (10_000, 50_000, 200_000)
 STEPS = 20

@@ -13,11 +13,11 @@ import datetime
 import json
 import os
 import statistics
-import sys
 import time
 
 import numpy as np
 
+from bench import ensure_taichi, machine_name, note
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RESULTS = os.path.join(ROOT, "bench", "results")
 RESOLUTIONS = (32, 64, 128)
@@ -30,22 +30,6 @@ LOWER, UPPER = (-2.0, 0.0, -2.0), (2.0, 4.0, 2.0)
 DT = 1.0 / 60.0
 
 
-def note(message: str) -> None:
-    print(message, file=sys.stderr, flush=True)
-
-
-def ensure_taichi() -> str:
-    """Initialise Taichi on the CPU unless the caller (the CLI) already did; the arch name."""
-    import taichi as ti
-    from taichi.lang import impl
-    if impl.get_runtime().prog is None:
-        ti.init(arch=ti.cpu, log_level=ti.ERROR, offline_cache=True)
-    return str(impl.current_cfg().arch).split(".")[-1]
-
-
-def machine_name() -> str:
-    from bench.sim import machine_name as name
-    return name()
 
 
 def source_kernel():

@@ -18,7 +18,6 @@ import datetime
 import json
 import math
 import os
-import platform
 import resource
 import shutil
 import statistics
@@ -27,6 +26,7 @@ import sys
 import tempfile
 import time
 
+from bench import machine_name, note
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RESULTS = os.path.join(ROOT, "bench", "results")
 SUBSTEPS_PER_BATCH = 50
@@ -38,25 +38,6 @@ BALL_GAP = 0.005           # m between the ball and the wall's face when a batch
 
 
 # ----------------------------------------------------------------------------- helpers
-def note(message: str) -> None:
-    print(message, file=sys.stderr, flush=True)
-
-
-def machine_name() -> str:
-    model = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    model = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    try:
-        usable = len(os.sched_getaffinity(0))
-    except AttributeError:
-        usable = os.cpu_count()
-    return f"{model}, {usable} cores"
 
 
 def parse_sizes(text: str) -> list[int]:
@@ -280,6 +261,7 @@ def run_worker(args_list, env=None, tries=2) -> tuple[dict | None, float, str]:
     """Run one worker subprocess, again once if it fails (Taichi reads kernel source from
     disk when it compiles, so a source file edited during a run can break that one run);
     (result or None, wall seconds, error text)."""
+    first_error = ""
     for attempt in range(tries):
         result, wall, error = _run_worker_once(args_list, env)
         if result is not None:

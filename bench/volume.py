@@ -20,7 +20,6 @@ Results: bench/results/volume.json and volume.png.
 import datetime
 import json
 import os
-import platform
 import statistics
 import sys
 import time
@@ -28,6 +27,7 @@ import types
 
 import numpy as np
 
+from bench import ensure_taichi, machine_name, note
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RESULTS = os.path.join(ROOT, "bench", "results")
 RESOLUTIONS = ((640, 360), (1280, 720))
@@ -36,16 +36,6 @@ SLICE_COUNTS = (16, 32, 64, 128, 256)
 REPEATS = 5
 
 
-def note(message):
-    print(message, file=sys.stderr, flush=True)
-
-
-def ensure_taichi():
-    import taichi as ti
-    from taichi.lang import impl
-    if impl.get_runtime().prog is None:
-        ti.init(arch=ti.cpu, log_level=ti.ERROR, offline_cache=True)
-    return str(impl.current_cfg().arch).split(".")[-1]
 
 
 def densities(grid):
@@ -216,7 +206,7 @@ def run(args=None):
 
     os.makedirs(RESULTS, exist_ok=True)
     out = {"suite": "volume", "bench": "volume", "arch": arch, "grid": list(grid.dims),
-           "machine": platform.processor() or platform.machine(),
+           "machine": machine_name(),
            "when": datetime.datetime.now().isoformat(timespec="seconds"),
            "error_measure": "display-image RMSE / max abs vs hull march with 16x the largest "
                             "sample count", "rows": rows, "comparison": summary,

@@ -169,3 +169,27 @@ def test_statue_strong_impact_breaks_smaller(statue_trials):
     d50 = [statue_trials["hierarchy", s]["median_fragment_elements"] for s in (WEAK, MEDIUM, STRONG)]
     assert d50[0] > d50[1] > d50[2], d50
     assert statue_trials["hierarchy", STRONG]["hard_broken_share"] < 0.1
+
+
+def test_mesh_vertex_colours_give_the_brittleness():
+    """Without a map, a mesh's vertex colours (red hard, blue brittle) are read at the surface
+    vertex nearest each element."""
+    import trimesh
+
+    from ti_sim.control import mesh_brittleness
+    box = trimesh.creation.box(extents=(2.0, 1.0, 1.0))
+    colours = np.where(box.vertices[:, :1] < 0, [[255, 0, 0, 255]], [[0, 0, 255, 255]])
+    box.visual = trimesh.visual.ColorVisuals(box, vertex_colors=colours.astype(np.uint8))
+    inside = np.array([[-0.8, 0.0, 0.0], [0.8, 0.0, 0.0]])
+    assert np.allclose(mesh_brittleness(box, inside), [0.0, 1.0])
+    assert mesh_brittleness(trimesh.creation.box(), inside) is None
+
+
+def test_releveling_changes_the_hierarchy_depth():
+    from ti_sim.config import ControlConfig
+    from ti_sim.control import ControlPlan
+    positions, bonds, b, levels5, _ = two_region_case(5)
+    plan = ControlPlan(ControlConfig(mode="hierarchy", levels=5), b, bonds, levels5, positions, 0.1)
+    plan.set_levels(3)
+    assert plan.bond_levels.max() == 3 and plan.config.levels == 3
+    assert plan.scale().max() == pytest.approx(1.6)

@@ -24,8 +24,8 @@ def ramp(t):
 
 @ti.data_oriented
 class Overlay:
-    def __init__(self, world, control):
-        self.world, self.kind = world, 0
+    def __init__(self, world, control, kind=0):
+        self.world, self.kind = world, kind
         n, nb = world.n_elements, max(world.n_bonds, 1)
         self.element_points = ti.Vector.field(3, ti.f32, n)
         self.element_colours = ti.Vector.field(3, ti.f32, n)

@@ -79,9 +79,11 @@ class Shot:
         s = self.scene
         return Camera(eye=s.camera_eye, target=s.camera_target, fov_y_deg=s.camera_fov)
 
-    def set_control(self, mode, p0, pH, exponent, impact_speed=None):
-        """New strength multipliers (and a new speed for the scene's projectiles), applied from
-        the next reset; nothing is rebuilt or recompiled."""
+    def set_control(self, mode, p0, pH, exponent, impact_speed=None, levels=None):
+        """New strength multipliers (a new hierarchy depth, a new speed for the scene's
+        projectiles), applied from the next reset; nothing is recompiled."""
+        if levels is not None and levels != self.control.config.levels:
+            self.control.set_levels(levels)
         self.world.set_strength_scale(self.control.scale(mode=mode, p0=p0, pH=pH, exponent=exponent))
         if impact_speed is not None:
             thrown = []

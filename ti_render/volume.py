@@ -42,7 +42,6 @@ march (`spot_transmittance`, like `light_transmittance` but towards a point).
 """
 
 import dataclasses
-import math
 
 import numpy as np
 import taichi as ti

@@ -4,7 +4,7 @@ Left click throws a ball toward the cursor; right-drag orbits, middle-drag pans,
 Page Up/Down) zoom; Space pauses, R resets, 1..9 switch scenes, O cycles the overlays
 (brittleness, bond level, broken bonds by mode), Esc quits. GGUI reports no mouse-wheel
 events, so zoom is on the keyboard. Scenes with a brittleness map get a control panel: the
-mode, p0, pH, n and the impact speed, applied on reset without recompiling.
+mode, p0, pH, n, H and the impact speed, applied on reset without recompiling.
 """
 import time
 
@@ -42,7 +42,7 @@ class WindowApp:
         c = scene.control
         speeds = [float(np.linalg.norm(p.velocity)) for p in scene.projectiles]
         self.controls = {"mode": c.mode, "p0": c.p0, "pH": c.pH, "exponent": c.exponent,
-                         "speed": speeds[0] if speeds else 0.0}
+                         "levels": c.levels, "speed": speeds[0] if speeds else 0.0}
 
     def switch_scene(self, index):
         names = list(SCENES)
@@ -116,9 +116,12 @@ class WindowApp:
             c["p0"] = g.slider_float("p0", c["p0"], 0.05, 3.0)
             c["pH"] = max(c["p0"], g.slider_float("pH", c["pH"], 0.05, 5.0))
             c["exponent"] = g.slider_float("n", c["exponent"], 0.25, 4.0)
+            c["levels"] = g.slider_int("H", c["levels"], 1, 12)
             c["speed"] = g.slider_float("impact m/s", c["speed"], 0.5, 40.0)
             if g.button("apply and reset"):
-                self.shot.set_control(c["mode"], c["p0"], c["pH"], c["exponent"], c["speed"])
+                self.shot.set_control(c["mode"], c["p0"], c["pH"], c["exponent"], c["speed"],
+                                      c["levels"])
+                self.overlay = Overlay(self.shot.world, self.shot.control, self.overlay.kind)
                 self.shot.reset()
 
     def loop(self, max_frames=None, screenshot=None):

@@ -275,13 +275,23 @@ class ControlPlan:
     """A scene's brittleness per element, bond levels and the resulting strength multipliers.
     `scale(...)` recomputes p for other parameters without rebuilding (the window's sliders)."""
 
-    def __init__(self, config, brittleness, bonds, bond_levels):
+    def __init__(self, config, brittleness, bonds, bond_levels, positions=None, spacing=None):
         self.config = config
         self.brittleness = brittleness            # (N,) or None when there is no map
         self.bonds = bonds
         self.bond_levels = bond_levels            # (B,) or None
+        self.positions, self.spacing = positions, spacing
         self.bond_brittleness = None if brittleness is None else \
             0.5 * (brittleness[bonds[:, 0]] + brittleness[bonds[:, 1]])
+
+    def set_levels(self, levels: int):
+        """Rebuild the hierarchy with H = levels (numpy only: fast, nothing recompiles)."""
+        import dataclasses
+        self.config = dataclasses.replace(self.config, levels=int(levels))
+        if self.brittleness is not None:
+            self.bond_levels, _ = hierarchy_levels(self.positions, self.bonds, self.brittleness,
+                                                   self.config.levels, self.spacing,
+                                                   self.config.hard_cutoff)
 
     def scale(self, mode=None, p0=None, pH=None, exponent=None) -> np.ndarray | None:
         """p per bond for the config, or for the overrides given; None when p = 1."""
@@ -315,7 +325,7 @@ def plan(config, mesh, packing, spacing: float) -> ControlPlan:
         return ControlPlan(config, None, packing.bonds, None)
     levels, _ = hierarchy_levels(packing.positions, packing.bonds, b, config.levels, spacing,
                                  config.hard_cutoff)
-    return ControlPlan(config, b, packing.bonds, levels)
+    return ControlPlan(config, b, packing.bonds, levels, packing.positions, spacing)
 
 
 def trial(world, control: ControlPlan, projectile, mode: str, duration: float) -> dict:
