@@ -89,14 +89,17 @@ def test_hierarchy_levels_in_range_and_respect_the_map():
     # last hard centre x = 0.75; the plane is >= CUT_CLEARANCE spacings past it, a cut bond's
     # midpoint at most half a spacing before the plane
     assert midpoints.min() >= 0.75 + CUT_CLEARANCE * 0.1 - 0.05 - 1e-9, midpoints.min()
-    # p: coarse cuts weakest, never-cut bonds strongest
-    p = strength_scale("hierarchy", bond_levels, None, 0.4, 1.6, 2.0, levels)
-    assert np.all(p[inside_hard] == pytest.approx(1.6))
-    assert p.min() == pytest.approx(0.4)
+    # p: the level factor (coarse cuts weakest, never-cut bonds pH) times the map factor
+    # m(b) = 1 - (1 - p0/pH) b; flat is pH m(b), the same without the hierarchy
     bond_b = 0.5 * (b[bonds[:, 0]] + b[bonds[:, 1]])
+    m_hard, m_brittle = 1 - 0.75 * 0.1, 1 - 0.75 * 0.9
+    p = strength_scale("hierarchy", bond_levels, bond_b, 0.4, 1.6, 2.0, levels)
+    assert np.allclose(p[inside_hard], 1.6 * m_hard)
+    assert p[bond_levels == 0] == pytest.approx(0.4 * m_brittle)
     flat = strength_scale("flat", bond_levels, bond_b, 0.4, 1.6, 2.0, levels)
     assert flat[inside_hard] == pytest.approx(1.6 - 1.2 * 0.1)
     assert flat[inside_brittle] == pytest.approx(1.6 - 1.2 * 0.9)
+    assert np.all(p <= flat + 1e-6)
     assert np.all(strength_scale("none", bond_levels, bond_b, 0.4, 1.6, 2.0, levels) == 1.0)
 
 
@@ -151,24 +154,32 @@ def statue_trials():
 
 
 def test_statue_keeps_head_and_arms_with_the_hierarchy_and_loses_them_flat(statue_trials):
-    """A weak impact: with the hierarchy the head and both arms stay whole and on the statue;
-    with the map applied flat they break off, and the body crumbles into more pieces."""
+    """A weak impact: with the hierarchy the head and both arms stay whole and on the statue
+    (on a piece at least twice their size); with the map applied flat they break off."""
     hier, flat = statue_trials["hierarchy", WEAK], statue_trials["flat", WEAK]
     assert len(hier["hard_regions"]) == 3            # head and two arms
-    assert hier["hard_broken_share"] < 0.01, hier["hard_broken_share"]
-    assert hier["hard_regions_intact"] == 1.0
     assert hier["hard_regions_attached"] == 1.0
-    assert flat["hard_regions_attached"] < hier["hard_regions_attached"], flat
-    assert flat["fragments"] > 2 * hier["fragments"], (flat["fragments"], hier["fragments"])
+    assert flat["hard_regions_attached"] == 0.0, flat
+
+
+@pytest.mark.parametrize("speed", [WEAK, STRONG])
+def test_statue_hard_parts_stay_whole(statue_trials, speed):
+    """At a weak and a strong impact the painted hard parts (head, arms) each stay in one
+    piece, with under 1 % of their own bonds broken."""
+    r = statue_trials["hierarchy", speed]
+    assert r["hard_broken_share"] < 0.01, r["hard_broken_share"]
+    assert r["hard_regions_intact"] == 1.0, r["hard_regions"]
 
 
 def test_statue_strong_impact_breaks_smaller(statue_trials):
-    """A strong impact yields small fragments, a weak one only large ones (the element-weighted
-    median fragment size falls over three speeds); the hard regions' own bonds stay below a
-    tenth broken even at the strong impact."""
-    d50 = [statue_trials["hierarchy", s]["median_fragment_elements"] for s in (WEAK, MEDIUM, STRONG)]
+    """A strong impact yields small fragments, a weak one only large ones: the
+    element-weighted median fragment size falls and the fragment count rises over three
+    speeds."""
+    runs = [statue_trials["hierarchy", s] for s in (WEAK, MEDIUM, STRONG)]
+    d50 = [r["median_fragment_elements"] for r in runs]
+    count = [r["fragments"] for r in runs]
     assert d50[0] > d50[1] > d50[2], d50
-    assert statue_trials["hierarchy", STRONG]["hard_broken_share"] < 0.1
+    assert count[0] < count[1] < count[2], count
 
 
 def test_mesh_vertex_colours_give_the_brittleness():
@@ -192,4 +203,4 @@ def test_releveling_changes_the_hierarchy_depth():
     plan = ControlPlan(ControlConfig(mode="hierarchy", levels=5), b, bonds, levels5, positions, 0.1)
     plan.set_levels(3)
     assert plan.bond_levels.max() == 3 and plan.config.levels == 3
-    assert plan.scale().max() == pytest.approx(1.6)
+    assert plan.scale().max() == pytest.approx(1.6 * (1 - 0.75 * 0.1))   # a hard bond at level H

@@ -20,10 +20,13 @@ region stays one group and brittle regions split to more levels than hard ones. 
 h is the level of the group whose cut separates its two elements (0 for the first cut);
 bonds never separated get H. Its break limits are multiplied by
 
-    p = p0 + (pH - p0) (h / H)^n        (p0 < pH: coarse boundaries break first).
+    p = [p0 + (pH - p0) (h / H)^n] * m(b),   m(b) = 1 - (1 - p0 / pH) b
 
-Flat control (the alternative the seed shows failing): p = pH + (p0 - pH) b_bond, the limits
-scaled by the bond's mean brittleness directly, with the same range [p0, pH].
+(p0 < pH: coarse boundaries break first), b the bond's mean brittleness: the seed's level
+factor, and the map's own weakening of brittle material, so that painted hard parts are as
+strong as the finest level at any impact. Flat control (the alternative the seed shows
+failing) is p = pH m(b) = pH + (p0 - pH) b: the same map factor with the hierarchy removed
+(every bond as if never separated), so comparing the two isolates what the hierarchy does.
 """
 import os
 
@@ -197,15 +200,24 @@ def _split(points, b, level, levels, spacing, hard_cutoff):
     return best
 
 
+def map_factor(bond_brittleness, p0: float, pH: float) -> np.ndarray:
+    """The map's weakening of brittle material: 1 for hard bonds (b = 0), p0 / pH for fully
+    brittle ones (b = 1), linear between."""
+    return 1.0 - (1.0 - p0 / pH) * np.asarray(bond_brittleness, np.float64)
+
+
 def strength_scale(mode: str, bond_levels, bond_brittleness, p0: float, pH: float,
                    exponent: float, levels: int) -> np.ndarray:
-    """Per-bond multiplier p of the break limits for control `mode`."""
-    if mode == "hierarchy":
-        h = np.asarray(bond_levels, np.float64) / levels
-        return (p0 + (pH - p0) * h ** exponent).astype(np.float32)
+    """Per-bond multiplier p of the break limits for control `mode`: the level's
+    p0 + (pH - p0) (h/H)^n times the map factor (hierarchy), pH times the map factor (flat:
+    every bond as if never separated), or 1 (none)."""
+    if mode == "none":
+        return np.ones(len(bond_levels), np.float32)
+    m = map_factor(bond_brittleness, p0, pH)
     if mode == "flat":
-        return (pH + (p0 - pH) * np.asarray(bond_brittleness, np.float64)).astype(np.float32)
-    return np.ones(len(bond_levels), np.float32)
+        return (pH * m).astype(np.float32)
+    h = np.asarray(bond_levels, np.float64) / levels
+    return ((p0 + (pH - p0) * h ** exponent) * m).astype(np.float32)
 
 
 # ------------------------------------------------------------------------------ measures
