@@ -149,7 +149,7 @@ def check_stats_path(path):
 
 
 def cmd_render(args):
-    scene = scene_named(args.scene, args.dt, args.control)
+    scene = scene_from_args(args)
     res = parse_res(args.res)
     check_stats_path(args.stats)
     check_writable(args.out)
@@ -163,11 +163,26 @@ def look_options(args) -> dict:
     return {"volume_method": args.volume, "volume_samples": args.volume_samples}
 
 
+def scene_from_args(args):
+    """The scene the command line names: --mesh (the user's asset) or --scene, with --map,
+    --map-axis, --control and --dt applied."""
+    if args.mesh is not None:
+        from scenes.asset import asset_scene
+        scene = asset_scene(args.mesh, args.map, args.map_axis, args.elements)
+    else:
+        scene = scene_named(args.scene)
+        if args.map is not None:
+            mode = scene.control.mode if scene.control.mode != "none" else "hierarchy"
+            scene = dataclasses.replace(scene, control=replace(
+                scene.control, map=args.map, map_axis=args.map_axis, mode=mode))
+    return scene_named(scene, args.dt, args.control)
+
+
 def scene_named(name, dt=None, control=None):
-    """The scene called `name`, with the substep and the control mode overridden when --dt
-    and --control are given."""
+    """The scene called `name` (or a Scene), with the substep and the control mode
+    overridden when --dt and --control are given."""
     try:
-        scene = get_scene(name)
+        scene = get_scene(name) if isinstance(name, str) else name
     except ValueError as err:
         raise UsageError(str(err)) from None
     if dt is not None:
@@ -185,7 +200,7 @@ def display_problem():
 
 
 def cmd_run(args):
-    scene = scene_named(args.scene, args.dt, args.control)
+    scene = scene_from_args(args)
     res = parse_res(args.res)
     if args.screenshot:
         check_image_path(args.screenshot)
@@ -226,6 +241,14 @@ def build_parser():
         p.add_argument("--seed", default=0, type=non_negative_int, help="packing and jitter seed")
         p.add_argument("--dt", default=None, type=float,
                        help="substep in seconds (default: derived from the stability limit)")
+        p.add_argument("--mesh", default=None,
+                       help="your own mesh (any format trimesh reads) instead of --scene")
+        p.add_argument("--map", default=None,
+                       help="brittleness map image: red hard, blue brittle (or greyscale)")
+        p.add_argument("--map-axis", default="z", choices=("x", "y", "z"),
+                       help="axis the map is projected along (default z)")
+        p.add_argument("--elements", default=3000, type=positive_int,
+                       help="about this many elements for --mesh (default 3000)")
         p.add_argument("--control", default=None, choices=CONTROL_MODES,
                        help="how the brittleness map sets spring strengths: the hierarchy, "
                             "flat (by colour), or none (default: the scene's)")

@@ -288,13 +288,37 @@ def _bad_inputs():
         pytest.param(["render", "--dt", "1", "--frames", "1", "--res", RES_ARG, "--out", out],
                      id="dt-above-stable-limit"),
         pytest.param(["no_such_command"], id="unknown-command"),
+        pytest.param(["render", "--mesh", "{tmp}/none.obj", "--frames", "1", "--out", out], id="mesh-missing"),
+        pytest.param(["render", "--mesh", "{tmp}/junk.obj", "--frames", "1", "--out", out], id="mesh-not-a-mesh"),
+        pytest.param(["render", "--mesh", "{tmp}/open.stl", "--frames", "1", "--out", out], id="mesh-not-watertight"),
+        pytest.param(["render", "--mesh", "{tmp}/torus.obj", "--elements", "10", "--frames", "1", "--out", out],
+                     id="mesh-too-few-elements"),
+        pytest.param(["render", "--map", "{tmp}/none.png", "--frames", "1", "--res", RES_ARG, "--out", out],
+                     id="map-missing"),
+        pytest.param(["render", "--map", "{tmp}/junk.obj", "--frames", "1", "--res", RES_ARG, "--out", out],
+                     id="map-not-an-image"),
     ]
+
+
+def write_user_assets(folder):
+    """A torus and a half-red, half-blue map (the asset path's inputs), an open box, junk."""
+    import imageio.v3 as iio
+    import trimesh
+    trimesh.creation.torus(major_radius=1.0, minor_radius=0.35).export(folder / "torus.obj")
+    box = trimesh.creation.box()
+    trimesh.Trimesh(box.vertices, box.faces[:-2], process=False).export(folder / "open.stl")
+    (folder / "junk.obj").write_text("this is not a mesh")
+    image = np.zeros((32, 32, 3), np.uint8)
+    image[:, :16] = (220, 30, 30)
+    image[:, 16:] = (30, 30, 220)
+    iio.imwrite(folder / "map.png", image)
 
 
 @pytest.mark.parametrize("args", _bad_inputs())
 def test_bad_input_is_one_sentence_and_exit_2(args, tmp_path, request):
     (tmp_path / "a_file").write_text("not a folder")
     (tmp_path / "a_dir.mp4").mkdir()
+    write_user_assets(tmp_path)
     readonly = tmp_path / "readonly"
     readonly.mkdir()
     readonly.chmod(0o555)
@@ -334,3 +358,18 @@ def test_non_watertight_mesh_is_a_config_error():
     assert "watertight" in message, message
     assert "open_box" in message, f"the error does not name the scene: {message}"
     assert "\n" not in message, f"not one sentence: {message!r}"
+
+
+def test_own_mesh_and_map_in_one_command(tmp_path):
+    """`render --mesh torus.obj --map map.png`: read, scaled, packed to about the asked
+    element count and rendered, with the scene named after the file."""
+    write_user_assets(tmp_path)
+    out, stats = tmp_path / "torus.mp4", tmp_path / "torus.json"
+    done = run_main("render", "--mesh", tmp_path / "torus.obj", "--map", tmp_path / "map.png",
+                    "--elements", "400", "--frames", "3", "--res", RES_ARG, "--out", out,
+                    "--stats", stats)
+    assert done.returncode == 0, describe(done)
+    assert len(read_video(out)) == 3
+    doc = json.loads(stats.read_text())
+    assert doc["scene"] == "torus"
+    assert 250 <= doc["config"]["elements"] <= 600, doc["config"]["elements"]
