@@ -129,15 +129,20 @@ def render_video(scene, res, frames, fps, out, stats_path, seed, arch, look):
     finally:
         writer.close()
     if stats_path:
-        doc = {"scene": scene.name, "arch": arch, "seed": seed, "res": list(res), "fps": fps,
-               "wall_seconds": round(time.perf_counter() - started, 3),
-               "config": scene_config(shot), "frames": records}
-        with open(stats_path, "w") as f:
-            json.dump(doc, f, indent=1)
+        write_stats(stats_path, shot, arch, seed, started, records)
     last = records[-1]
     note(f"wrote {out}: {frames} frames, t = {last['t']:.2f} s, bonds broken "
          f"{sum(last['bonds_broken'].values())} of {shot.world.n_bonds}")
     return 0
+
+
+def write_stats(path, shot, arch, seed, started, records, **extra):
+    """The --stats JSON (CONTRACTS.md): run figures, resolved config, one record per frame."""
+    doc = {"scene": shot.scene.name, "arch": arch, "seed": seed, "res": list(shot.res),
+           "fps": shot.fps, "wall_seconds": round(time.perf_counter() - started, 3),
+           "config": scene_config(shot), "frames": records, **extra}
+    with open(path, "w") as f:
+        json.dump(doc, f, indent=1)
 
 
 def check_stats_path(path):
@@ -204,6 +209,7 @@ def cmd_run(args):
     res = parse_res(args.res)
     if args.screenshot:
         check_image_path(args.screenshot)
+    check_stats_path(args.stats)
     problem = None if args.headless else display_problem()
     arch = init_taichi(args.arch, args.seed)
     if problem is None:
@@ -214,13 +220,18 @@ def cmd_run(args):
         except RuntimeError as err:  # GGUI raises RuntimeError when Vulkan cannot present
             problem = f"the window could not open ({str(err).splitlines()[0][:120]})"
         else:
-            app.loop(max_frames=args.frames, screenshot=args.screenshot)
+            started, records = time.perf_counter(), []
+            app.loop(max_frames=args.frames, screenshot=args.screenshot,
+                     records=records if args.stats else None)
+            if args.stats:
+                write_stats(args.stats, app.shot, arch, args.seed, started, records,
+                            events=app.events)
             return 0
     out = os.path.join("out", f"{scene.name}.mp4")
     note(f"{problem}: rendering {scene.name!r} to {out} instead.")
     check_writable(out)
-    return render_video(scene, res, args.frames or FALLBACK_FRAMES, 30, out, None, args.seed, arch,
-                        look_options(args))
+    return render_video(scene, res, args.frames or FALLBACK_FRAMES, 30, out, args.stats, args.seed,
+                        arch, look_options(args))
 
 
 def cmd_bench(args):
@@ -264,6 +275,8 @@ def build_parser():
                      help="quit after this many frames (default: run until closed)")
     run.add_argument("--screenshot", default=None, help="save the last frame to this PNG on exit")
     run.add_argument("--headless", action="store_true", help="GGUI without showing a window")
+    run.add_argument("--stats", default=None,
+                     help="on exit, write per-frame figures and the window's events as JSON here")
 
     render = sub.add_parser("render", help="offscreen video: .mp4, .gif or a folder of PNGs")
     common(render)

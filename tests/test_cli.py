@@ -224,6 +224,70 @@ def test_run_window_under_xvfb(xvfb, tmp_path):
     assert_not_blank(image, "window screenshot")
 
 
+def test_window_input_under_xvfb(xvfb, tmp_path):
+    """The real window driven by X events (xdotool): a click throws a ball, Space pauses and
+    the simulation holds, P writes a screenshot, Space resumes, R resets to t = 0 with no
+    projectiles, Esc quits; run --stats records the frames and the events."""
+    if shutil.which("xdotool") is None:
+        pytest.skip("xdotool is not installed")
+    env = dict(os.environ, DISPLAY=xvfb)
+    env.pop("WAYLAND_DISPLAY", None)
+    stats = tmp_path / "window.json"
+    proc = subprocess.Popen([sys.executable, str(MAIN), "run", "--scene", "drop", "--res", RES_ARG,
+                             "--stats", str(stats)], cwd=tmp_path, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+    def xdo(*args):
+        return subprocess.run(["xdotool", *map(str, args)], env=env, capture_output=True,
+                              text=True, timeout=60)
+
+    try:
+        ready = False
+        for line in proc.stderr:          # the window says so after its first frame
+            if "window open" in line:
+                ready = True
+                break
+        assert ready, f"the window never opened (exit {proc.poll()})"
+        window = xdo("search", "--name", "destruction").stdout.split()[0]
+        width, height = (int(v) for v in RES_ARG.split("x"))
+        time.sleep(3)
+        xdo("mousemove", "--window", window, width // 2, height // 2)
+        xdo("click", "--window", window, 1)
+        time.sleep(3)
+        xdo("key", "--window", window, "space")
+        time.sleep(3)
+        xdo("key", "--window", window, "p")
+        time.sleep(1)
+        xdo("key", "--window", window, "space")
+        time.sleep(2)
+        xdo("key", "--window", window, "r")
+        time.sleep(3)
+        xdo("key", "--window", window, "Escape")
+        proc.wait(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, proc.stderr.read()
+    doc = json.loads(stats.read_text())
+    events = [e["event"].split()[0] for e in doc["events"]]
+    assert events == ["throw", "pause", "screenshot", "resume", "reset"], doc["events"]
+    frames = doc["frames"]
+    by_event = {e["event"].split()[0]: e["frame"] for e in doc["events"]}
+    thrown = [f for f in frames if f["projectiles_thrown"] > 0]
+    assert thrown, "no ball was thrown"
+    paused = [f for f in frames if f["paused"]]
+    assert len(paused) >= 2 and len({f["t"] for f in paused}) == 1, "the simulation ran while paused"
+    after_reset = frames[[i for i, f in enumerate(frames) if f["projectiles_thrown"] > 0][-1] + 1]
+    assert after_reset["t"] < 0.05 and after_reset["projectiles_thrown"] == 0, after_reset
+    assert sum(after_reset["bonds_broken"].values()) == 0
+    assert by_event["pause"] >= by_event["throw"]
+    shots = list((tmp_path / "out").glob("drop_*.png"))
+    assert len(shots) == 1, shots
+    image = imageio.imread(shots[0])
+    assert_image_size(image, what="P screenshot")
+    assert_not_blank(image, "P screenshot")
+
+
 def test_run_without_display_renders_video(tmp_path):
     env = dict(os.environ)
     env.pop("DISPLAY", None)

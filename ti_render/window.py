@@ -1,18 +1,23 @@
 """The interactive GGUI window: shows the Shot's image and turns input into actions.
 
 Left click throws a ball toward the cursor; right-drag orbits, middle-drag pans, +/- (or
-Page Up/Down) zoom; Space pauses, R resets, 1..9 switch scenes, O cycles the overlays
-(brittleness, bond level, broken bonds by mode), Esc quits. GGUI reports no mouse-wheel
+Page Up/Down) zoom; Space pauses, N steps one frame, R resets, 1..9 switch scenes, O cycles
+the overlays (brittleness, bond level, broken bonds by mode), P saves a screenshot, V starts
+and stops recording an mp4 (both under out/), H shows the keys, Esc quits. GGUI reports no mouse-wheel
 events, so zoom is on the keyboard. Scenes with a brittleness map get a control panel: the
 mode, p0, pH, n, H and the impact speed, applied on reset without recompiling.
 """
+import os
+import sys
 import time
 
+import imageio.v2 as imageio
 import numpy as np
 import taichi as ti
 
 from scenes import SCENES
 
+from .output import FrameWriter
 from .overlay import Overlay
 from .shot import Shot
 
@@ -20,6 +25,13 @@ ORBIT_SPEED = 4.0  # radians per window width dragged
 ZOOM_STEP = 1.15
 SIM_BUDGET_MS = 60.0
 """Simulation time per displayed frame; beyond it the window shows slow motion."""
+OUT_DIR = "out"
+"""Where P (screenshots) and V (recordings) write, relative to the working folder."""
+KEYS = (("left click", "throw a ball toward the cursor"), ("right drag", "orbit"),
+        ("middle drag", "pan"), ("+ / -", "zoom"), ("Space", "pause / resume"),
+        ("N", "one frame while paused"), ("R", "reset"), ("1..9", "switch scene"),
+        ("O", "next overlay"), ("P", "screenshot to out/"), ("V", "start / stop recording to out/"),
+        ("H", "this help"), ("Esc", "quit"))
 
 
 class WindowApp:
@@ -33,8 +45,12 @@ class WindowApp:
         self.open_shot(scene)
         self.headless = headless  # GGUI has no input events without a shown window
         self.paused = False
+        self.step_once = False
+        self.show_help = False
+        self.recorder = None
         self.drag_from = None
         self.fps = 0.0
+        self.events = []      # (frame, event) for run --stats
 
     def open_shot(self, scene):
         self.shot = Shot(scene, res=self.res, seed=self.seed, **self.look)
@@ -57,8 +73,18 @@ class WindowApp:
                 w.running = False
             elif key == ti.ui.SPACE:
                 self.paused = not self.paused
+                self.log("pause" if self.paused else "resume")
+            elif key in ("n", "N"):
+                self.step_once = True
             elif key in ("r", "R"):
                 self.shot.reset()
+                self.log("reset")
+            elif key in ("p", "P"):
+                self.screenshot()
+            elif key in ("v", "V"):
+                self.toggle_recording()
+            elif key in ("h", "H"):
+                self.show_help = not self.show_help
             elif key in ("o", "O"):
                 self.overlay.cycle()
             elif key in ("=", "+", "PageUp"):
@@ -70,6 +96,7 @@ class WindowApp:
             elif key == ti.ui.LMB:
                 u, v = w.get_cursor_pos()
                 self.shot.throw_from_camera(u, v)
+                self.log("throw")
         cursor = np.array(w.get_cursor_pos())
         dragging = w.is_pressed(ti.ui.RMB) or w.is_pressed(ti.ui.MMB)
         if dragging and self.drag_from is not None:
@@ -80,6 +107,29 @@ class WindowApp:
                 distance = self.shot.camera.distance
                 self.shot.camera.pan(-du * distance, -dv * distance)
         self.drag_from = cursor if dragging else None
+
+    def log(self, event):
+        self.events.append({"frame": self.shot.frame_index, "event": event})
+
+    def _out_path(self, suffix):
+        os.makedirs(OUT_DIR, exist_ok=True)
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        return os.path.join(OUT_DIR, f"{self.shot.scene.name}_{stamp}_{self.shot.frame_index:05d}{suffix}")
+
+    def screenshot(self):
+        """The rendered frame (without the panels) as a PNG under out/."""
+        path = self._out_path(".png")
+        imageio.imwrite(path, self.shot.raster.to_numpy_rgb8())
+        self.log(f"screenshot {path}")
+
+    def toggle_recording(self):
+        if self.recorder is None:
+            self.recorder = FrameWriter(self._out_path(".mp4"), self.shot.fps)
+            self.log(f"record {self.recorder.path}")
+        else:
+            self.recorder.close()
+            self.log(f"stop {self.recorder.path}")
+            self.recorder = None
 
     def substep_budget(self):
         """Substeps that fit SIM_BUDGET_MS at the last measured cost (None before measuring)."""
@@ -101,8 +151,12 @@ class WindowApp:
                    f"raster {ms['raster']:.1f}  volume {ms['volume']:.1f} ms")
             if s.elements_crushed or s.debris_alive:
                 g.text(f"crushed {s.elements_crushed}   debris {s.debris_alive}   dust {s.mass_dust:.2f} kg")
-            g.text(f"overlay (O): {self.overlay.name}")
-            g.text("click: throw  RMB: orbit  +/-: zoom  space R O 1-9 Esc")
+            g.text(f"overlay (O): {self.overlay.name}" + ("   REC" if self.recorder else ""))
+            g.text("H: keys")
+        if self.show_help:
+            with self.gui.sub_window("keys", 0.01, 0.33, 0.42, 0.62) as g:
+                for key, what in KEYS:
+                    g.text(f"{key:12s} {what}")
         if self.shot.control.brittleness is not None:
             self.control_panel()
 
@@ -124,15 +178,23 @@ class WindowApp:
                 self.overlay = Overlay(self.shot.world, self.shot.control, self.overlay.kind)
                 self.shot.reset()
 
-    def loop(self, max_frames=None, screenshot=None):
+    def loop(self, max_frames=None, screenshot=None, records=None):
+        """Run until Esc (or max_frames); `records` (a list) collects each frame's figures
+        as render --stats does, plus the paused flag."""
         frames = 0
         last = time.perf_counter()
         while self.window.running:
             if not self.headless:
                 self.handle_events()
-            if not self.paused:
+            if not self.paused or self.step_once:
                 self.shot.step(max_substeps=self.substep_budget())
+                self.step_once = False
             self.shot.draw()
+            if self.recorder is not None:
+                self.recorder.append(self.shot.raster.to_numpy_rgb8())
+            if records is not None:
+                records.append(dict(self.shot.record(), paused=self.paused,
+                                    projectiles_thrown=self.shot.world.projectiles_used))
             self.canvas.set_image(self.shot.raster.image)
             self.overlay.draw(self.window, self.canvas, self.shot.camera, self.res[0] / self.res[1])
             now = time.perf_counter()
@@ -146,5 +208,10 @@ class WindowApp:
                 break
             if not self.headless:
                 self.window.show()
+                if frames == 1:
+                    print(f"{self.shot.scene.name}: window open, H lists the keys", file=sys.stderr,
+                          flush=True)
         if screenshot and (max_frames is None or frames < max_frames):
             self.window.save_image(screenshot)
+        if self.recorder is not None:
+            self.toggle_recording()
