@@ -1,5 +1,5 @@
-"""Generates the committed assets: the `statue` mesh and the brittleness maps of `statue` and
-`wall`. Run from the repository root: python assets/make_assets.py
+"""Generates the committed assets: the `statue` and `ring` meshes and the brittleness maps of
+`statue` and `wall`. Run from the repository root: python assets/make_assets.py
 
 Maps follow the project's convention (README, "Control"): red = hard, blue = brittle.
 """
@@ -69,7 +69,15 @@ def wall_map(size=256) -> np.ndarray:
     return img
 
 
+def ring_mesh() -> trimesh.Trimesh:
+    """A ring (torus) standing on its rim, for the `ring` scene file."""
+    ring = trimesh.creation.torus(major_radius=0.8, minor_radius=0.22, major_sections=48,
+                                  minor_sections=16)
+    return ring   # its axis is z: it stands upright facing the camera
+
+
 def main():
+    ring_mesh().export(os.path.join(HERE, "ring.obj"))
     mesh = statue_mesh()
     mesh.export(os.path.join(HERE, "statue.obj"))
     iio.imwrite(os.path.join(HERE, "statue_map.png"), statue_map(mesh))

@@ -361,7 +361,23 @@ def _bad_inputs():
                      id="map-missing"),
         pytest.param(["render", "--map", "{tmp}/junk.obj", "--frames", "1", "--res", RES_ARG, "--out", out],
                      id="map-not-an-image"),
+        pytest.param(["render", "--scene", "{tmp}/unknown_key.toml", "--frames", "1", "--out", out],
+                     id="toml-unknown-key"),
+        pytest.param(["render", "--scene", "{tmp}/wrong_type.toml", "--frames", "1", "--out", out],
+                     id="toml-wrong-type"),
+        pytest.param(["render", "--scene", "{tmp}/not_toml.toml", "--frames", "1", "--out", out],
+                     id="toml-syntax"),
+        pytest.param(["render", "--scene", "{tmp}/no_mesh.toml", "--frames", "1", "--out", out],
+                     id="toml-no-mesh"),
     ]
+
+
+BAD_SCENE_FILES = {
+    "unknown_key.toml": ('[mesh]\nfile = "torus.obj"\n[material]\nyoungs = 5e7\n', "material.youngs"),
+    "wrong_type.toml": ('[mesh]\nfile = "torus.obj"\nelements = "many"\n', "mesh.elements"),
+    "not_toml.toml": ("[mesh\nfile = torus.obj\n", "not valid TOML"),
+    "no_mesh.toml": ('name = "x"\n[material]\ndensity = 2000.0\n', "[mesh]"),
+}
 
 
 def write_user_assets(folder):
@@ -376,6 +392,8 @@ def write_user_assets(folder):
     image[:, :16] = (220, 30, 30)
     image[:, 16:] = (30, 30, 220)
     iio.imwrite(folder / "map.png", image)
+    for name, (text, _) in BAD_SCENE_FILES.items():
+        (folder / name).write_text(text)
 
 
 @pytest.mark.parametrize("args", _bad_inputs())
@@ -437,3 +455,21 @@ def test_own_mesh_and_map_in_one_command(tmp_path):
     doc = json.loads(stats.read_text())
     assert doc["scene"] == "torus"
     assert 250 <= doc["config"]["elements"] <= 600, doc["config"]["elements"]
+
+
+def test_scene_files_name_the_bad_key(tmp_path):
+    """Each malformed scene file gives one sentence naming the file and what is wrong."""
+    from scenes.files import load_scene_file
+    from ti_sim.config import ConfigError
+    write_user_assets(tmp_path)
+    for name, (_, expected) in BAD_SCENE_FILES.items():
+        with pytest.raises(ConfigError) as caught:
+            load_scene_file(str(tmp_path / name))
+        message = str(caught.value)
+        assert expected in message and name in message and "\n" not in message, message
+    # a good one: the built-in ring file, by path
+    from scenes import SCENES, get_scene
+    ring = get_scene(os.path.join(ROOT, "scenes", "ring.toml"))
+    assert ring.name == "ring" and "ring" in SCENES
+    assert ring.projectiles[0].velocity == (0.0, 0.0, 12.0)
+    assert ring.material.tensile_strain_limit == 5.0e-3
