@@ -114,20 +114,28 @@ def cmd_scenes(args):
     return 0
 
 
-def render_video(scene, res, frames, fps, out, stats_path, seed, arch, look):
+def render_video(scene, res, frames, fps, out, stats_path, seed, arch, look, export=None):
     from tqdm import tqdm
     from ti_render.shot import Shot
     started = time.perf_counter()
     shot = Shot(scene, res=res, seed=seed, fps=fps, **look)
     writer = FrameWriter(out, fps)
+    exporter = None
+    if export and (export.get("npz") or export.get("glb")):
+        from ti_render.export import Exporter
+        exporter = Exporter(shot, export.get("npz"), export.get("glb"))
     records = []
     try:
         for _ in tqdm(range(frames), desc=f"{scene.name} -> {out}", unit="frame", file=sys.stderr):
             shot.frame()
             writer.append(shot.raster.to_numpy_rgb8())
             records.append(shot.record())
+            if exporter is not None:
+                exporter.capture()
     finally:
         writer.close()
+        if exporter is not None:
+            exporter.close()
     if stats_path:
         write_stats(stats_path, shot, arch, seed, started, records)
     last = records[-1]
@@ -145,22 +153,28 @@ def write_stats(path, shot, arch, seed, started, records, **extra):
         json.dump(doc, f, indent=1)
 
 
-def check_stats_path(path):
+def check_output_file(option, path, extension=None):
+    """A file an option will write: its folder must exist and be writable."""
     if path is None:
         return
+    if extension and not path.endswith(extension):
+        raise UsageError(f"{option} {path!r} must end in {extension}.")
     folder = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(folder) or not os.access(folder, os.W_OK):
-        raise UsageError(f"--stats {path!r}: the folder {folder!r} does not exist or is not writable.")
+        raise UsageError(f"{option} {path!r}: the folder {folder!r} does not exist or is not writable.")
 
 
 def cmd_render(args):
     scene = scene_from_args(args)
     res = parse_res(args.res)
-    check_stats_path(args.stats)
+    check_output_file("--stats", args.stats)
+    check_output_file("--export", args.export, ".npz")
+    if args.export_glb:
+        check_writable(os.path.join(args.export_glb, ""))
     check_writable(args.out)
     arch = init_taichi(args.arch, args.seed)
     return render_video(scene, res, args.frames, args.fps, args.out, args.stats, args.seed, arch,
-                        look_options(args))
+                        look_options(args), {"npz": args.export, "glb": args.export_glb})
 
 
 def look_options(args) -> dict:
@@ -209,7 +223,7 @@ def cmd_run(args):
     res = parse_res(args.res)
     if args.screenshot:
         check_image_path(args.screenshot)
-    check_stats_path(args.stats)
+    check_output_file("--stats", args.stats)
     problem = None if args.headless else display_problem()
     arch = init_taichi(args.arch, args.seed)
     if problem is None:
@@ -284,6 +298,10 @@ def build_parser():
     render.add_argument("--fps", type=positive_int, default=30)
     render.add_argument("--out", required=True, help="output .mp4, .gif, or folder for PNG frames")
     render.add_argument("--stats", default=None, help="write per-frame figures as JSON here")
+    render.add_argument("--export", default=None,
+                        help="write element poses, debris, the break log and dust as .npz here")
+    render.add_argument("--export-glb", default=None,
+                        help="write the Voronoi pieces with their animation as <scene>.glb into this folder")
 
     sub.add_parser("scenes", help="list the scenes")
 

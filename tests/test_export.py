@@ -1,0 +1,93 @@
+"""The export of a shot (ti_render/export.py) read back: the npz against the run's own state,
+the glb's structure and animation against the npz."""
+import json
+import struct
+
+import numpy as np
+import pytest
+
+
+def read_glb(path):
+    with open(path, "rb") as f:
+        data = f.read()
+    magic, version, length = struct.unpack_from("<4sII", data, 0)
+    assert magic == b"glTF" and version == 2 and length == len(data)
+    json_len, json_kind = struct.unpack_from("<I4s", data, 12)
+    assert json_kind == b"JSON"
+    doc = json.loads(data[20:20 + json_len])
+    bin_len, bin_kind = struct.unpack_from("<I4s", data, 20 + json_len)
+    assert bin_kind == b"BIN\x00"
+    blob = data[28 + json_len:28 + json_len + bin_len]
+    return doc, blob
+
+
+def accessor(doc, blob, index):
+    acc = doc["accessors"][index]
+    view = doc["bufferViews"][acc["bufferView"]]
+    width = {"SCALAR": 1, "VEC3": 3, "VEC4": 4}[acc["type"]]
+    dtype = {5126: np.float32, 5125: np.uint32}[acc["componentType"]]
+    raw = np.frombuffer(blob, dtype, acc["count"] * width, view["byteOffset"])
+    return raw.reshape(acc["count"], width) if width > 1 else raw
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    """The pillar (debris and dust on) for 4 frames, captured every frame."""
+    import taichi as ti
+
+    from scenes import get_scene
+    from ti_render.export import Exporter
+    from ti_render.shot import Shot
+    ti.init(arch=ti.cpu, random_seed=0, offline_cache=True, log_level=ti.WARN)
+    tmp_path = tmp_path_factory.mktemp("export")
+    shot = Shot(get_scene("pillar"), res=(96, 64))
+    exporter = Exporter(shot, str(tmp_path / "shot.npz"), str(tmp_path / "glb"), dust_every=2)
+    for _ in range(4):
+        shot.frame()
+        exporter.capture()
+    exporter.close()
+    yield shot, np.load(tmp_path / "shot.npz"), read_glb(tmp_path / "glb" / "pillar.glb")
+    ti.reset()
+
+
+def test_npz_holds_the_run(exported):
+    shot, npz, _ = exported
+    state = shot.world.state()
+    n, frames = shot.world.n_elements, 4
+    assert npz["element_position"].shape == (frames, n, 3)
+    assert np.array_equal(npz["element_position"][-1], state["x"].astype(np.float32))
+    assert np.array_equal(npz["element_rotation"][-1], state["q"].astype(np.float32))
+    assert npz["time"][-1] == pytest.approx(shot.world.time)
+    log = shot.world.break_log()
+    assert np.array_equal(npz["break_bond"], log["bond"]) and len(npz["break_mode"]) == len(log["bond"])
+    assert npz["debris_offset"].shape == (frames + 1,)
+    assert npz["debris_offset"][-1] == len(npz["debris_position"])
+    assert list(npz["dust_frame"]) == [0, 2]
+    assert npz["dust_density"].shape == (2,) + tuple(shot.world.dust.dims)
+    assert np.array_equal(npz["dust_density"][-1] >= 0, np.ones_like(npz["dust_density"][-1], bool))
+
+
+def test_glb_pieces_follow_their_elements(exported):
+    shot, npz, (doc, blob) = exported
+    packing = shot.packing
+    nodes = doc["nodes"]
+    assert len(nodes) == packing.n_elements
+    assert len(doc["animations"][0]["channels"]) == 2 * len(nodes)
+    times = accessor(doc, blob, doc["animations"][0]["samplers"][0]["input"])
+    assert np.allclose(times, npz["time"])
+    # every node's tracks are the npz poses (glTF quaternions are x, y, z, w)
+    for channel in doc["animations"][0]["channels"][:200]:
+        node = channel["target"]["node"]
+        element = int(nodes[node]["name"].split("_")[1])
+        values = accessor(doc, blob, doc["animations"][0]["samplers"][channel["sampler"]]["output"])
+        if channel["target"]["path"] == "translation":
+            assert np.array_equal(values, npz["element_position"][:, element])
+        else:
+            assert np.array_equal(values, npz["element_rotation"][:, element][:, [1, 2, 3, 0]])
+    # a piece's mesh placed by its rest pose is the piece where the packing cut it
+    mesh = doc["meshes"][nodes[0]["mesh"]]["primitives"][0]
+    local = accessor(doc, blob, mesh["attributes"]["POSITION"])
+    element = int(nodes[0]["name"].split("_")[1])
+    mine = packing.piece_vertices[packing.piece_vertex_element == element]
+    placed = local + packing.positions[element]
+    assert all(np.min(np.linalg.norm(mine - p, axis=1)) < 1e-5 for p in placed)
