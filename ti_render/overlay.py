@@ -1,13 +1,14 @@
 """Overlays over the window's image, drawn by GGUI's 3D scene with the Shot's camera:
 element brittleness (blue = brittle, red = hard), bond level in the strength hierarchy (dark =
-coarse, weak; bright = fine, strong) and broken bonds by mode, each as points (elements at
-their centres, bonds at the midpoint of their two elements)."""
+coarse, weak; bright = fine, strong), broken bonds by mode, the elements as spheres and the
+dust bricks the volume renderer marches (points at elements, bond midpoints, brick centres)."""
 import numpy as np
 import taichi as ti
 
 from ti_sim import bonds as bondlib
 
-KINDS = ("off", "brittleness", "bond level", "broken bonds")
+KINDS = ("off", "brittleness", "bond level", "broken bonds", "elements", "dust bricks")
+NEEDS_MAP = ("brittleness", "bond level")
 MODE_COLOURS = {bondlib.MODES[k]: c for k, c in enumerate(
     [(0.95, 0.3, 0.2), (0.95, 0.8, 0.2), (0.3, 0.8, 0.95), (0.75, 0.4, 0.95), (0.6, 0.6, 0.6)])}
 """Colour of each break mode (tension, shear, bending, twist, crush)."""
@@ -24,9 +25,14 @@ def ramp(t):
 
 @ti.data_oriented
 class Overlay:
-    def __init__(self, world, control, kind=0):
-        self.world, self.kind = world, kind
+    def __init__(self, shot, kind=0):
+        world, control = shot.world, shot.control
+        self.world, self.volume, self.kind = world, shot.volume, kind
         n, nb = world.n_elements, max(world.n_bonds, 1)
+        self.element_tint = ti.Vector.field(3, ti.f32, n)
+        self.element_tint.fill(0.8)
+        if self.volume is not None:
+            self.brick_points = ti.Vector.field(3, ti.f32, int(np.prod(self.volume.brick_occupied.shape)))
         self.element_points = ti.Vector.field(3, ti.f32, n)
         self.element_colours = ti.Vector.field(3, ti.f32, n)
         self.bond_points = ti.Vector.field(3, ti.f32, nb)
@@ -45,15 +51,28 @@ class Overlay:
             colours[k + 1] = MODE_COLOURS[name]
         self.mode_colours.from_numpy(colours)
         self.radius = 0.35 * float(world.min_radius)
+        self.element_radius = float(world.max_radius + world.min_radius) / 2
 
     @property
     def name(self):
         return KINDS[self.kind]
 
+    def available(self, name):
+        return (self.has_map or name not in NEEDS_MAP) and (self.volume is not None or name != "dust bricks")
+
     def cycle(self):
         self.kind = (self.kind + 1) % len(KINDS)
-        if not self.has_map and KINDS[self.kind] in ("brittleness", "bond level"):
-            self.kind = KINDS.index("broken bonds")
+        while not self.available(KINDS[self.kind]):
+            self.kind = (self.kind + 1) % len(KINDS)
+
+    @ti.kernel
+    def _bricks(self, volume: ti.template()):
+        nb = ti.static(volume.brick_occupied.shape)
+        for I in ti.grouped(volume.brick_max):
+            p = ti.Vector([HIDDEN, HIDDEN, HIDDEN])
+            if volume.brick_max[I] > ti.static(volume.config.threshold):
+                p = volume._lower() + (ti.cast(I, ti.f32) + 0.5) * ti.static(volume.brick * volume.h)
+            self.brick_points[(I[0] * nb[1] + I[1]) * nb[2] + I[2]] = p
 
     @ti.kernel
     def _update(self, world: ti.template(), kind: ti.i32):
@@ -88,6 +107,13 @@ class Overlay:
         scene.ambient_light((1.0, 1.0, 1.0))
         if self.name == "brittleness":
             scene.particles(self.element_points, self.radius * 2.0, per_vertex_color=self.element_colours)
+        elif self.name == "elements":
+            scene.point_light(pos=tuple(map(float, eye)), color=(0.8, 0.8, 0.8))
+            scene.particles(self.element_points, self.element_radius, per_vertex_color=self.element_tint)
+        elif self.name == "dust bricks":
+            self._bricks(self.volume)
+            scene.particles(self.brick_points, 0.08 * self.volume.brick * self.volume.h,
+                            color=(0.9, 0.8, 0.3))
         else:
             scene.particles(self.bond_points, self.radius, per_vertex_color=self.bond_colours)
         canvas.scene(scene)

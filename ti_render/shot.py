@@ -153,14 +153,23 @@ class Shot:
         self.step()
         self.draw()
 
-    def throw_from_camera(self, u, v):
-        """Throw the scene's click ball from the camera through screen point (u, v) in [0, 1]."""
+    def throw_from_camera(self, u, v, speed=None, radius=None, density=None):
+        """Throw a ball (the scene's click ball unless given) from the camera through screen
+        point (u, v) in [0, 1]."""
         origin, direction = self.camera.ray_through(u, v, self.res[0] / self.res[1])
         ball = self.scene.click_projectile
-        start = origin + direction * (ball.radius + 0.3)
+        radius = radius or ball.radius
+        start = origin + direction * (radius + 0.3)
+        speed = speed or self.scene.click_speed
         self.world.throw(Projectile(position=tuple(map(float, start)),
-                                    velocity=tuple(map(float, direction * self.scene.click_speed)),
-                                    radius=ball.radius, density=ball.density))
+                                    velocity=tuple(map(float, direction * speed)),
+                                    radius=radius, density=density or ball.density))
+
+    def set_volume(self, method):
+        """Switch the dust renderer ('hull' or 'slices'); it compiles on first use."""
+        if self.world.dust is not None and method != self.volume.method:
+            self.volume = VolumeRenderer(self.res, self.world.dust, method=method,
+                                         config=self.volume.config)
 
     def dust_record(self):
         dust = self.world.dust

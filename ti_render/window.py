@@ -51,10 +51,21 @@ class WindowApp:
         self.drag_from = None
         self.fps = 0.0
         self.events = []      # (frame, event) for run --stats
+        # panels as (x, y, width, height) in window fractions, y from the top
+        self.panels = [(0.01, 0.01, 0.6, 0.3), (0.74, 0.01, 0.25, 0.42), (0.74, 0.44, 0.25, 0.55)]
 
     def open_shot(self, scene):
         self.shot = Shot(scene, res=self.res, seed=self.seed, **self.look)
-        self.overlay = Overlay(self.shot.world, self.shot.control)
+        self.overlay = Overlay(self.shot)
+        m, ball = scene.material, scene.click_projectile
+        self.settings = {"ball_speed": scene.click_speed, "ball_radius": ball.radius,
+                         "ball_density": ball.density, "restitution": m.restitution,
+                         "friction": m.friction, "youngs_modulus": m.youngs_modulus,
+                         "strength": 1.0, "dust": scene.dust.enabled, "debris": scene.crush.enabled,
+                         "volume": self.look.get("volume_method", "hull"),
+                         "samples": self.look.get("volume_samples") or 0,
+                         "spotlight": self.shot.spotlight is not None}
+        self.spotlight = self.shot.spotlight
         c = scene.control
         speeds = [float(np.linalg.norm(p.velocity)) for p in scene.projectiles]
         self.controls = {"mode": c.mode, "p0": c.p0, "pH": c.pH, "exponent": c.exponent,
@@ -93,9 +104,10 @@ class WindowApp:
                 self.shot.camera.zoom(ZOOM_STEP)
             elif len(key) == 1 and key in "123456789":
                 self.switch_scene(int(key) - 1)
-            elif key == ti.ui.LMB:
+            elif key == ti.ui.LMB and not self.over_panel(w.get_cursor_pos()):
                 u, v = w.get_cursor_pos()
-                self.shot.throw_from_camera(u, v)
+                st = self.settings
+                self.shot.throw_from_camera(u, v, st["ball_speed"], st["ball_radius"], st["ball_density"])
                 self.log("throw")
         cursor = np.array(w.get_cursor_pos())
         dragging = w.is_pressed(ti.ui.RMB) or w.is_pressed(ti.ui.MMB)
@@ -107,6 +119,71 @@ class WindowApp:
                 distance = self.shot.camera.distance
                 self.shot.camera.pan(-du * distance, -dv * distance)
         self.drag_from = cursor if dragging else None
+
+    def over_panel(self, cursor):
+        """Whether a click lands on one of the panels (it is theirs, not a throw)."""
+        u, v = cursor
+        return any(x0 <= u <= x0 + w and 1 - y0 - h <= v <= 1 - y0 for x0, y0, w, h in self.panels)
+
+    def settings_panel(self):
+        """Scene, ball, material, features, dust renderer and overlays. Live changes apply at
+        once; the rest rebuild the scene (and compile its kernels) when applied."""
+        st = self.settings
+        x0, y0, w, h = self.panels[-1]
+        with self.gui.sub_window("settings", x0, y0, w, h) as g:
+            g.text("scene (rebuilds):")
+            for k, name in enumerate(SCENES):
+                if name != self.shot.scene.name and g.button(f"{k + 1} {name}"):
+                    self.switch_scene(k)
+                    return
+            g.text("ball thrown by a click (live):")
+            st["ball_speed"] = g.slider_float("speed m/s", st["ball_speed"], 1.0, 60.0)
+            st["ball_radius"] = g.slider_float("radius m", st["ball_radius"], 0.03, 0.6)
+            st["ball_density"] = g.slider_float("density kg/m3", st["ball_density"], 500.0, 12000.0)
+            mass = st["ball_density"] * 4.0 / 3.0 * np.pi * st["ball_radius"] ** 3
+            g.text(f"mass {mass:.1f} kg")
+            g.text("contacts (live):")
+            st["restitution"] = g.slider_float("restitution", st["restitution"], 0.05, 1.0)
+            st["friction"] = g.slider_float("friction", st["friction"], 0.0, 1.5)
+            self.shot.world.set_parameters(restitution=st["restitution"], friction=st["friction"])
+            g.text("dust renderer (live):")
+            if g.button(f"volume: {st['volume']}"):
+                st["volume"] = "slices" if st["volume"] == "hull" else "hull"
+                self.shot.set_volume(st["volume"])
+                self.overlay = Overlay(self.shot, self.overlay.kind)
+            st["samples"] = g.slider_int("samples (0 = default)", st["samples"], 0, 256)
+            self.shot.volume_samples = st["samples"] or None
+            if self.spotlight is not None and g.button(f"spotlight: {'on' if st['spotlight'] else 'off'}"):
+                st["spotlight"] = not st["spotlight"]
+                self.shot.spotlight = self.spotlight if st["spotlight"] else None
+            if g.button(f"overlay: {self.overlay.name}"):
+                self.overlay.cycle()
+            g.text("material and features (rebuild, recompiles):")
+            st["youngs_modulus"] = g.slider_float("E (Pa)", st["youngs_modulus"], 1e6, 5e8)
+            st["strength"] = g.slider_float("strength x", st["strength"], 0.2, 5.0)
+            st["dust"] = g.checkbox("dust", st["dust"])
+            st["debris"] = g.checkbox("debris (crushing)", st["debris"])
+            if g.button("rebuild"):
+                self.rebuild()
+
+    def rebuild(self):
+        import dataclasses
+
+        from ti_sim.config import replace
+        st, scene = self.settings, self.shot.scene
+        m, k = scene.material, st["strength"]
+        material = replace(m, youngs_modulus=st["youngs_modulus"], restitution=st["restitution"],
+                           friction=st["friction"], tensile_strain_limit=m.tensile_strain_limit * k,
+                           shear_strain_limit=m.shear_strain_limit * k,
+                           bending_angle_limit=m.bending_angle_limit * k,
+                           twist_angle_limit=m.twist_angle_limit * k)
+        self.look = dict(self.look, volume_method=st["volume"], volume_samples=st["samples"] or None)
+        kept = dict(st)
+        self.open_shot(dataclasses.replace(scene, material=material,
+                                           dust=replace(scene.dust, enabled=st["dust"]),
+                                           crush=replace(scene.crush, enabled=st["debris"])))
+        self.settings.update({key: kept[key] for key in ("ball_speed", "ball_radius", "ball_density")})
+        self.log("rebuild")
 
     def log(self, event):
         self.events.append({"frame": self.shot.frame_index, "event": event})
@@ -142,7 +219,7 @@ class WindowApp:
         s = self.shot.world.stats()
         broken = sum(s.bonds_broken.values())
         ms = self.shot.ms
-        with self.gui.sub_window("stats", 0.01, 0.01, 0.75, 0.3) as g:
+        with self.gui.sub_window("stats", *self.panels[0]) as g:
             realtime = self.shot.last_sim_dt * self.fps  # simulated seconds per wall second
             pace = "PAUSED" if self.paused else (f"slow motion x{realtime:.3f}" if realtime < 0.95 else "real time")
             g.text(f"{self.shot.scene.name}  {self.fps:5.1f} fps  t = {s.t:6.2f} s  {pace}")
@@ -159,11 +236,12 @@ class WindowApp:
                     g.text(f"{key:12s} {what}")
         if self.shot.control.brittleness is not None:
             self.control_panel()
+        self.settings_panel()
 
     def control_panel(self):
         """Control mode and strengths; they take effect on reset (no recompile)."""
         c = self.controls
-        with self.gui.sub_window("control (applied on reset)", 0.74, 0.01, 0.25, 0.42) as g:
+        with self.gui.sub_window("control (applied on reset)", *self.panels[1]) as g:
             modes = ("hierarchy", "flat", "none")
             if g.button(f"mode: {c['mode']}"):
                 c["mode"] = modes[(modes.index(c["mode"]) + 1) % len(modes)]
@@ -175,7 +253,7 @@ class WindowApp:
             if g.button("apply and reset"):
                 self.shot.set_control(c["mode"], c["p0"], c["pH"], c["exponent"], c["speed"],
                                       c["levels"])
-                self.overlay = Overlay(self.shot.world, self.shot.control, self.overlay.kind)
+                self.overlay = Overlay(self.shot, self.overlay.kind)
                 self.shot.reset()
 
     def loop(self, max_frames=None, screenshot=None, records=None):
