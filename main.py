@@ -18,6 +18,7 @@ from ti_render.output import FrameWriter, OutputError, check_image_path, check_w
 from ti_sim.config import CONTROL_MODES, ConfigError, replace
 
 ARCHS = ("cpu", "vulkan", "cuda", "gpu")
+CAMERA_PRESETS = ("home", "front", "back", "side", "top")
 FALLBACK_FRAMES = 90
 """Frames rendered to out/<scene>.mp4 when `run` finds no display (3 s at 30 fps)."""
 MAX_RES = 7680
@@ -179,7 +180,8 @@ def cmd_render(args):
 
 def look_options(args) -> dict:
     """How the dust is drawn (Shot's keyword arguments)."""
-    return {"volume_method": args.volume, "volume_samples": args.volume_samples}
+    return {"volume_method": args.volume, "volume_samples": args.volume_samples,
+            "camera": args.camera}
 
 
 def scene_from_args(args):
@@ -277,6 +279,9 @@ def build_parser():
         p.add_argument("--control", default=None, choices=CONTROL_MODES,
                        help="how the brittleness map sets spring strengths: the hierarchy, "
                             "flat (by colour), or none (default: the scene's)")
+        p.add_argument("--camera", default="home", choices=CAMERA_PRESETS,
+                       help="the scene's own view (home) or one framing the object from the "
+                            "front, back, side or top")
         p.add_argument("--volume", default="hull", choices=("hull", "slices"),
                        help="dust renderer: the hull ray marcher (default) or the slice baseline")
         p.add_argument("--volume-samples", default=None, type=positive_int,

@@ -40,7 +40,7 @@ DEBRIS_TRIANGLES = 60_000
 
 class Shot:
     def __init__(self, scene, res=(640, 360), seed=0, fps=30, ssaa=1, volume_method="hull",
-                 volume_samples=None):
+                 volume_samples=None, camera="home"):
         self.scene, self.res, self.seed, self.fps = scene, tuple(res), seed, fps
         built = build_world(scene, seed=seed)
         self.packing, self.world, self.control = built.packing, built.world, built.control
@@ -63,7 +63,8 @@ class Shot:
         centre = 0.5 * (lo + hi)
         centre[1] = 0.5 * hi[1]
         self.raster.set_shadow_bounds(centre, 0.75 * float(np.linalg.norm(hi - lo)) + 2.0)
-        self.camera = self.home_camera()
+        self.bounds = (lo, hi)
+        self.camera = self.camera_preset(camera)
         self.volume = None
         if self.world.dust is not None:
             self.volume = VolumeRenderer(self.res, self.world.dust, method=volume_method,
@@ -75,9 +76,22 @@ class Shot:
         self.last_sim_dt = 0.0
         self.ms = dict.fromkeys(STAGE_NAMES, 0.0)
 
-    def home_camera(self):
+    def camera_preset(self, name="home"):
+        """The scene's own camera ('home'), or one framing the object from the front (-z),
+        back (+z), side (+x) or top, at the home camera's distance."""
         s = self.scene
-        return Camera(eye=s.camera_eye, target=s.camera_target, fov_y_deg=s.camera_fov)
+        home = Camera(eye=s.camera_eye, target=s.camera_target, fov_y_deg=s.camera_fov)
+        if name == "home":
+            return home
+        lo, hi = self.bounds
+        target = 0.5 * (lo + hi)
+        d = home.distance
+        offsets = {"front": (0.0, 0.25, -1.0), "back": (0.0, 0.25, 1.0), "side": (1.0, 0.25, 0.0),
+                   "top": (0.0, 1.0, -0.02)}
+        if name not in offsets:
+            raise ValueError(f"camera preset must be one of home, {', '.join(offsets)}; got {name!r}")
+        direction = np.asarray(offsets[name]) / np.linalg.norm(offsets[name])
+        return Camera(eye=target + d * direction, target=target, fov_y_deg=s.camera_fov)
 
     def set_control(self, mode, p0, pH, exponent, impact_speed=None, levels=None):
         """New strength multipliers (a new hierarchy depth, a new speed for the scene's

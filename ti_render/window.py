@@ -29,7 +29,8 @@ OUT_DIR = "out"
 """Where P (screenshots) and V (recordings) write, relative to the working folder."""
 KEYS = (("left click", "throw a ball toward the cursor"), ("right drag", "orbit"),
         ("middle drag", "pan"), ("+ / -", "zoom"), ("Space", "pause / resume"),
-        ("N", "one frame while paused"), ("R", "reset"), ("1..9", "switch scene"),
+        ("N", "one frame while paused"), ("R", "reset"), ("C", "next camera preset"),
+        ("1..9", "switch scene"),
         ("O", "next overlay"), ("P", "screenshot to out/"), ("V", "start / stop recording to out/"),
         ("H", "this help"), ("Esc", "quit"))
 
@@ -90,6 +91,8 @@ class WindowApp:
             elif key in ("r", "R"):
                 self.shot.reset()
                 self.log("reset")
+            elif key in ("c", "C"):
+                self.cycle_camera()
             elif key in ("p", "P"):
                 self.screenshot()
             elif key in ("v", "V"):
@@ -119,6 +122,11 @@ class WindowApp:
                 distance = self.shot.camera.distance
                 self.shot.camera.pan(-du * distance, -dv * distance)
         self.drag_from = cursor if dragging else None
+
+    def cycle_camera(self):
+        presets = ("home", "front", "side", "back", "top")
+        self.camera_index = (getattr(self, "camera_index", 0) + 1) % len(presets)
+        self.shot.camera = self.shot.camera_preset(presets[self.camera_index])
 
     def over_panel(self, cursor):
         """Whether a click lands on one of the panels (it is theirs, not a throw)."""
