@@ -204,3 +204,31 @@ def test_spot_lights_surfaces_and_shadows_fall_on_the_ground(arch):
 def ray_dirs_of(camera, res):
     from tests.test_volume import ray_dirs
     return ray_dirs(camera, res)
+
+
+def test_shadow_queue_overflow_skips_and_counts(arch):
+    """More work than the queue holds: the triangles past it are skipped and counted (no
+    stale work from an earlier frame is read), and the next frame is whole again."""
+    spot = Spotlight(LIGHT, (0.0, -1.0, 0.0), cone_deg=30.0, softness_deg=5.0, shadow_res=16)
+    copies = 60
+    v = ti.Vector.field(3, ti.f32, 4 * copies)
+    t = ti.Vector.field(3, ti.i32, 2 * copies)
+    m = ti.field(ti.i32, 2 * copies)
+    quad = np.array([[0, OCC_Y, -2], [2, OCC_Y, -2], [2, OCC_Y, 2], [0, OCC_Y, 2]], np.float32)
+    v.from_numpy(np.concatenate([quad - [0, 0.01 * k, 0] for k in range(copies)]).astype(np.float32))
+    t.from_numpy(np.concatenate([np.array([[0, 1, 2], [0, 2, 3]]) + 4 * k for k in range(copies)]).astype(np.int32))
+    m.from_numpy(np.ones(2 * copies, np.int32))
+    spot.render_shadow(v, t, m, 2 * copies)
+    assert int(spot.items_queued[None]) > spot.queue_capacity
+    assert int(spot.triangles_skipped[None]) > 0
+    assert int(spot.items_written[None]) <= spot.queue_capacity
+    d = spot.depth_map()
+    hit = d[d < FAR]                  # only depths of copies that were drawn, no garbage
+    near = LIGHT[1] - OCC_Y
+    assert hit.size > 0 and hit.min() >= near - 1e-4 and hit.max() <= near + 0.01 * copies + 1e-4
+    spot.render_shadow(v, t, m, 2)
+    assert int(spot.triangles_skipped[None]) == 0
+    d = spot.depth_map()
+    r = spot.shadow_res
+    assert np.allclose(d[:, r // 2 + 2:], LIGHT[1] - OCC_Y, atol=1e-4)
+    assert np.all(d[:, : r // 2 - 2] == np.float32(FAR))

@@ -45,6 +45,10 @@ vec3 = ti.types.vector(3, f32)
 
 FAR = 1e30
 CHUNK = 8
+QUEUE_MAP_FILLS = 8
+"""The work queue holds items for this many full-map coverings (plus 4 per triangle): a
+shattered object's pieces overlap in the light's view. Triangles past it are skipped and
+counted in `triangles_skipped`."""
 
 
 def _unit(v):
@@ -72,6 +76,7 @@ class Spotlight:
         self.depth_bits = ti.field(i32, (n, n))
         self.triangles_skipped = ti.field(i32, ())
         self.items_queued = ti.field(i32, ())
+        self.items_written = ti.field(i32, ())   # end of the last queued range that fit
         self._pos = ti.Vector.field(3, f32, ())
         self._fwd = ti.Vector.field(3, f32, ())
         self._right = ti.Vector.field(3, f32, ())
@@ -131,7 +136,9 @@ class Spotlight:
         if n > 0:
             self._ensure_capacity(triangles.shape[0])
             self._setup(vertices, triangles, tri_material, n)
-            self._raster(min(int(self.items_queued[None]), self.queue_capacity))
+            # ranges are handed out in order, so every slot below items_written was written
+            # this frame (a range that did not fit only leaves stale slots above it)
+            self._raster(int(self.items_written[None]))
 
     def add_spheres(self, center, radius, n_spheres):
         n = int(max(0, min(int(n_spheres), center.shape[0])))
@@ -163,8 +170,8 @@ class Spotlight:
         if getattr(self, "_tri_screen", None) is None or self._tri_screen.shape[0] < n:
             self._tri_screen = ti.Vector.field(3, f32, (n, 3))  # texel x, y, light depth
             self._tri_box = ti.Vector.field(4, i32, n)          # x0, y0, chunks per row, -
-            # every triangle's (row, chunk) items, plus room for one that fills the map
-            self.queue_capacity = 4 * n + self.shadow_res * self.shadow_res // CHUNK
+            # every triangle's (row, chunk) items
+            self.queue_capacity = 4 * n + QUEUE_MAP_FILLS * self.shadow_res * self.shadow_res // CHUNK
             self._item_triangle = ti.field(i32, self.queue_capacity)
             self._item_index = ti.field(i32, self.queue_capacity)
 
@@ -176,6 +183,7 @@ class Spotlight:
         R = ti.static(self.shadow_res)
         near = ti.static(self.near)
         self.items_queued[None] = 0
+        self.items_written[None] = 0
         for t in range(n):
             if tri_material[t] != 0:
                 tri = triangles[t]
@@ -205,6 +213,7 @@ class Spotlight:
                             for k in range(items):
                                 self._item_triangle[base + k] = t
                                 self._item_index[base + k] = k
+                            ti.atomic_max(self.items_written[None], base + items)
                         else:
                             ti.atomic_add(self.triangles_skipped[None], 1)
 
