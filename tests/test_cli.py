@@ -75,7 +75,13 @@ def test_scenes_lists_every_scene():
 
 
 # ---------------------------------------------------------------------------- render, per scene
-@pytest.fixture(scope="module", params=list(SCENES))
+RENDERED_SCENES = ("wall", "spotlight", "statue", "ring")
+"""One scene per feature set: crushing and dust, the spotlight in a hazy room, a brittleness
+map, a scene file. `drop` (no features) runs in the window tests and `pillar` (crushing and
+dust, like `wall`) in test_export and test_crushing."""
+
+
+@pytest.fixture(scope="module", params=RENDERED_SCENES)
 def rendered(request, tmp_path_factory):
     """One 3-frame headless render with --stats per scene, shared by the tests below."""
     name = request.param
@@ -308,8 +314,8 @@ def test_run_without_display_renders_video(tmp_path):
 def test_arch_gpu_runs_on_vulkan_or_says_cpu(tmp_path):
     from tests.conftest import vulkan_available
     out, stats = tmp_path / "gpu.mp4", tmp_path / "gpu.json"
-    done = run_main("render", "--arch", "gpu", "--frames", 1, "--res", RES_ARG, "--out", out,
-                    "--stats", stats, timeout=400)
+    done = run_main("render", "--arch", "gpu", "--scene", "drop", "--frames", 1, "--res", RES_ARG,
+                    "--out", out, "--stats", stats, timeout=400)
     assert done.returncode == 0, describe(done)
     arch = json.loads(stats.read_text())["arch"]
     fallback = [line for line in stderr_lines(done) if "cpu" in line.lower() and "gpu" in line.lower()]
