@@ -36,12 +36,14 @@ class Exporter:
         self.dust_frame, self.dust_density = [], []
 
     def capture(self):
-        """Record the current frame (a few field reads)."""
+        """Record the current frame: displacements, orientations, alive flags, live debris and
+        (every dust_every frames) the dust density; the rest positions are read once."""
         w = self.shot.world
-        state = w.state()
+        if not hasattr(self, "_rest"):
+            self._rest = w.rest_position.to_numpy()
         self.frames["time"].append(w.time)
-        self.frames["position"].append(state["x"].astype(np.float32))
-        self.frames["rotation"].append(state["q"].astype(np.float32))
+        self.frames["position"].append((self._rest + w.u.to_numpy()).astype(np.float32))
+        self.frames["rotation"].append(w.q.to_numpy().astype(np.float32))
         self.frames["alive"].append(w.alive.to_numpy().astype(np.int8))
         pool = getattr(w, "debris", None) if w.crushing else None
         if pool is not None:

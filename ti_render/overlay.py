@@ -44,14 +44,19 @@ class Overlay:
             b = control.brittleness.astype(np.float64)[:, None]
             red, blue = np.array([0.9, 0.15, 0.1]), np.array([0.15, 0.3, 0.95])
             self.element_colours.from_numpy((red + (blue - red) * b).astype(np.float32))
-            level = control.bond_levels / control.config.levels
-            self.level_colours.from_numpy(ramp(level).astype(np.float32))
+            self.set_levels(control)
         colours = np.zeros((len(bondlib.MODES) + 1, 3), np.float32)
         for k, name in enumerate(bondlib.MODES):
             colours[k + 1] = MODE_COLOURS[name]
         self.mode_colours.from_numpy(colours)
         self.radius = 0.35 * float(world.min_radius)
         self.element_radius = float(world.max_radius + world.min_radius) / 2
+
+    def set_levels(self, control):
+        """Bond-level colours after the hierarchy changed (an upload; nothing recompiles)."""
+        if self.has_map:
+            level = control.bond_levels / control.config.levels
+            self.level_colours.from_numpy(ramp(level).astype(np.float32))
 
     @property
     def name(self):

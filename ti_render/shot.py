@@ -70,6 +70,7 @@ class Shot:
             self.volume = VolumeRenderer(self.res, self.world.dust, method=volume_method,
                                          config=dust_look(lit))
         self.volume_samples = volume_samples
+        self._volumes = {}   # renderers built by set_volume, by method
         self.schedule = ProjectileSchedule(scene.projectiles)
         self.frame_index = 0
         self.last_substeps = 0
@@ -180,10 +181,15 @@ class Shot:
                                     radius=radius, density=density or ball.density))
 
     def set_volume(self, method):
-        """Switch the dust renderer ('hull' or 'slices'); it compiles on first use."""
-        if self.world.dust is not None and method != self.volume.method:
-            self.volume = VolumeRenderer(self.res, self.world.dust, method=method,
-                                         config=self.volume.config)
+        """Switch the dust renderer ('hull' or 'slices'); each compiles on its first use only
+        (switching back reuses it)."""
+        if self.world.dust is None or method == self.volume.method:
+            return
+        self._volumes[self.volume.method] = self.volume
+        if method not in self._volumes:
+            self._volumes[method] = VolumeRenderer(self.res, self.world.dust, method=method,
+                                                   config=self.volume.config)
+        self.volume = self._volumes[method]
 
     def dust_record(self):
         dust = self.world.dust

@@ -151,14 +151,16 @@ class WindowApp:
             mass = st["ball_density"] * 4.0 / 3.0 * np.pi * st["ball_radius"] ** 3
             g.text(f"mass {mass:.1f} kg")
             g.text("contacts (live):")
+            contact = (st["restitution"], st["friction"])
             st["restitution"] = g.slider_float("restitution", st["restitution"], 0.05, 1.0)
             st["friction"] = g.slider_float("friction", st["friction"], 0.0, 1.5)
-            self.shot.world.set_parameters(restitution=st["restitution"], friction=st["friction"])
+            if (st["restitution"], st["friction"]) != contact:   # field writes only on a change
+                self.shot.world.set_parameters(restitution=st["restitution"], friction=st["friction"])
             g.text("dust renderer (live):")
             if g.button(f"volume: {st['volume']}"):
                 st["volume"] = "slices" if st["volume"] == "hull" else "hull"
                 self.shot.set_volume(st["volume"])
-                self.overlay = Overlay(self.shot, self.overlay.kind)
+                self.overlay.volume = self.shot.volume
             st["samples"] = g.slider_int("samples (0 = default)", st["samples"], 0, 256)
             self.shot.volume_samples = st["samples"] or None
             if self.spotlight is not None and g.button(f"spotlight: {'on' if st['spotlight'] else 'off'}"):
@@ -261,7 +263,7 @@ class WindowApp:
             if g.button("apply and reset"):
                 self.shot.set_control(c["mode"], c["p0"], c["pH"], c["exponent"], c["speed"],
                                       c["levels"])
-                self.overlay = Overlay(self.shot, self.overlay.kind)
+                self.overlay.set_levels(self.shot.control)   # new colours, same kernels
                 self.shot.reset()
 
     def loop(self, max_frames=None, screenshot=None, records=None):
