@@ -1,7 +1,8 @@
 """Command line of the destruction simulator: run (window), render (video), scenes, bench.
 
 This is the only module that calls ti.init. Bad input ends with one sentence on stderr and
-exit code 2, before any heavy work starts.
+exit code 2, before any heavy work starts; a simulation that diverges (SimulationError) ends
+with one sentence and exit code 3, keeping the frames and --stats written up to it.
 """
 import argparse
 import dataclasses
@@ -15,7 +16,7 @@ os.environ.setdefault("TI_LOG_LEVEL", "error")  # before taichi is imported: no 
 from bench import SUITES
 from scenes import DEFAULT_SCENE, SCENES, get_scene
 from ti_render.output import FrameWriter, OutputError, check_image_path, check_writable
-from ti_sim.config import CONTROL_MODES, ConfigError, replace
+from ti_sim.config import CONTROL_MODES, ConfigError, SimulationError, replace
 
 ARCHS = ("cpu", "vulkan", "cuda", "gpu")
 CAMERA_PRESETS = ("home", "front", "back", "side", "top")
@@ -133,6 +134,11 @@ def render_video(scene, res, frames, fps, out, stats_path, seed, arch, look, exp
             records.append(shot.record())
             if exporter is not None:
                 exporter.capture()
+    except SimulationError:
+        if stats_path and records:
+            write_stats(stats_path, shot, arch, seed, started, records)
+        note(f"stopped after {len(records)} frames; {out} holds them.")
+        raise
     finally:
         writer.close()
         if exporter is not None:
@@ -330,6 +336,9 @@ def main(argv=None):
         return COMMANDS[args.command](args)
     except (UsageError, ConfigError, OutputError) as err:
         fail(str(err))
+    except SimulationError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 3
     except KeyboardInterrupt:
         note("interrupted.")
         return 130

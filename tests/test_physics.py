@@ -230,3 +230,22 @@ def test_cantilever_tip_deflection_matches_euler_bernoulli(cpu):
     assert tip_speed / omega_1 < 0.01 * expected, f"beam not at rest: tip moves at {tip_speed:.2e} m/s"
     assert measured == pytest.approx(expected, rel=0.10), \
         f"tip deflection {measured * 1e3:.3f} mm vs Euler-Bernoulli {expected * 1e3:.3f} mm (10% allowed)"
+
+
+def test_nan_guard_names_the_element_within_one_frame(arch):
+    """A non-finite velocity in one element stops the next advance with a sentence naming that
+    element, before the contacts can spread it; a finite state passes the check."""
+    from ti_sim.config import SimulationError
+    world = World(lattice((6, 3, 2), 0.1, origin=(0.0, 0.06, 0.0)), MaterialConfig(), SolverConfig())
+    world.advance(1.0 / 30.0)  # finite: no error
+    v = world.v.to_numpy()
+    v[17] = (np.nan, 0.0, 0.0)
+    world.set_state(v=v)
+    with pytest.raises(SimulationError, match=r"element 17 \(rest position .*non-finite"):
+        world.advance(1.0 / 30.0)
+    v[17] = (0.0, 0.0, 0.0)
+    v[4] = (0.0, np.inf, 0.0)
+    world.reset()
+    world.set_state(v=v)
+    with pytest.raises(SimulationError, match=r"element 4 "):
+        world.check_finite()

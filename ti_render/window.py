@@ -16,6 +16,7 @@ import numpy as np
 import taichi as ti
 
 from scenes import SCENES
+from ti_sim.config import SimulationError
 
 from .output import FrameWriter
 from .overlay import Overlay
@@ -57,6 +58,7 @@ class WindowApp:
 
     def open_shot(self, scene):
         self.shot = Shot(scene, res=self.res, seed=self.seed, **self.look)
+        self.failure = None  # the SimulationError that stopped the run, until reset
         self.overlay = Overlay(self.shot)
         m, ball = scene.material, scene.click_projectile
         self.settings = {"ball_speed": scene.click_speed, "ball_radius": ball.radius,
@@ -90,6 +92,7 @@ class WindowApp:
                 self.step_once = True
             elif key in ("r", "R"):
                 self.shot.reset()
+                self.failure = None
                 self.log("reset")
             elif key in ("c", "C"):
                 self.cycle_camera()
@@ -231,8 +234,10 @@ class WindowApp:
         ms = self.shot.ms
         with self.gui.sub_window("stats", *self.panels[0]) as g:
             realtime = self.shot.last_sim_dt * self.fps  # simulated seconds per wall second
-            pace = "PAUSED" if self.paused else (f"slow motion x{realtime:.3f}" if realtime < 0.95 else "real time")
+            pace = "STOPPED, R resets" if self.failure else "PAUSED" if self.paused else (f"slow motion x{realtime:.3f}" if realtime < 0.95 else "real time")
             g.text(f"{self.shot.scene.name}  {self.fps:5.1f} fps  t = {s.t:6.2f} s  {pace}")
+            if self.failure:
+                g.text(self.failure[:110])
             g.text(f"elements {s.elements_alive}   bonds {s.bonds_intact} intact / {broken} broken")
             g.text(f"sim {ms['sim']:.1f} ms ({self.shot.last_substeps} substeps)  dust {ms['dust']:.1f}  "
                    f"raster {ms['raster']:.1f}  volume {ms['volume']:.1f} ms")
@@ -265,6 +270,7 @@ class WindowApp:
                                       c["levels"])
                 self.overlay.set_levels(self.shot.control)   # new colours, same kernels
                 self.shot.reset()
+                self.failure = None
 
     def loop(self, max_frames=None, screenshot=None, records=None):
         """Run until Esc (or max_frames); `records` (a list) collects each frame's figures
@@ -275,7 +281,12 @@ class WindowApp:
             if not self.headless:
                 self.handle_events()
             if not self.paused or self.step_once:
-                self.shot.step(max_substeps=self.substep_budget())
+                try:
+                    self.shot.step(max_substeps=self.substep_budget())
+                except SimulationError as err:  # stop and say why; R resets
+                    self.paused, self.failure = True, str(err)
+                    self.log(f"stopped: {err}")
+                    print(f"{self.shot.scene.name}: stopped: {err}", file=sys.stderr, flush=True)
                 self.step_once = False
             self.shot.draw()
             if self.recorder is not None:

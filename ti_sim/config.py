@@ -14,6 +14,11 @@ class ConfigError(ValueError):
     """A user-facing configuration error; its message is one sentence."""
 
 
+class SimulationError(RuntimeError):
+    """The simulation left the finite numbers (an unstable step, a violent input); its message
+    is one sentence naming the first element, projectile or debris piece affected."""
+
+
 def _positive(owner: str, name: str, value: float) -> None:
     if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
         raise ConfigError(f"{owner}.{name} must be a positive finite number, got {value!r}.")

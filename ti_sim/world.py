@@ -15,7 +15,7 @@ import taichi as ti
 from . import bonds as bondlib
 from . import crushing
 from . import debris as debrislib
-from .config import ConfigError, CrushConfig, MaterialConfig, Projectile, SolverConfig
+from .config import ConfigError, CrushConfig, MaterialConfig, Projectile, SimulationError, SolverConfig
 from .contacts import CONTACT_STIFFNESS_FACTOR, contact_force, contact_stiffness, damping_coefficient, effective_radius
 from .rigid import quat_from_rotvec, quat_mul, vec3, vec4
 
@@ -37,6 +37,21 @@ debris are compiled in only when the scene crushes)."""
 DEBRIS_EVERY = 8
 """Debris moves every this many substeps (with that many times dt): points need no elastic
 stability limit, only to move less than an element radius per step."""
+
+
+NONE_BAD = 2 ** 31 - 1
+"""check_finite's "no index" sentinel."""
+
+
+@ti.func
+def _finite(v):
+    """True when no component is inf or NaN: tested on the exponent bits, which fast-math
+    compilation cannot fold away as it may `x == x`."""
+    ok = True
+    for c in ti.static(range(v.n)):
+        if ti.bit_cast(v[c], ti.i32) & 0x7F800000 == 0x7F800000:
+            ok = False
+    return ok
 
 
 @dataclass(frozen=True)
@@ -193,6 +208,12 @@ class World:
         self.log_mode = ti.field(i32, cap)
         self.log_time = ti.field(f32, cap)
         self.log_position = ti.Vector.field(3, f32, cap)
+        # NaN guard: the lowest element whose state entered a substep non-finite, in the first
+        # substep that had one (frozen after it, so it names the origin and not the spread);
+        # then the lowest bad projectile and debris index, found by check_finite
+        self.first_nonfinite = ti.field(i32, 3)
+        self.nonfinite_frozen = ti.field(i32, ())
+        self.nonfinite_time = ti.field(f32, ())
         self.totals = ti.field(f32, 6)  # kinetic, bond, contact, gravity energy; live, debris mass
         self.alive_total = ti.field(i32, ())
         self.intact_total = ti.field(i32, ())
@@ -269,6 +290,10 @@ class World:
             self.broken_count[k] = 0
         self.log_count[None] = 0
         self.grid_overflow[None] = 0
+        for k in self.first_nonfinite:
+            self.first_nonfinite[k] = NONE_BAD
+        self.nonfinite_frozen[None] = 0
+        self.nonfinite_time[None] = -1.0
         self.drift_exceeded[None] = 1
         self.rebuilds[None] = 0
         if ti.static(self.crushing):
@@ -351,7 +376,50 @@ class World:
                 debris_dt, self.debris_clock = self.debris_clock, 0.0
             step(dt, self.time, debris_dt)
             self.time += dt
+        self.check_finite()
         return count
+
+    def check_finite(self):
+        """Raise SimulationError naming the first element (then projectile, debris piece) whose
+        state is not finite; one small kernel and one read, so a NaN is caught in the frame
+        that made it instead of spreading through the contacts into every element."""
+        self._find_nonfinite()
+        bad = self.first_nonfinite.to_numpy()
+        if bad[0] < NONE_BAD:
+            i = int(bad[0])
+            when = float(self.nonfinite_time[None])  # the substep that found it, if one did
+            when = self.time if when < 0.0 else when
+            values = {name: getattr(self, name)[i] for name in ("u", "v", "q", "w")}
+            which = [n for n, value in values.items() if not np.all(np.isfinite(value.to_numpy()))]
+            names = {"u": "position", "v": "velocity", "q": "orientation", "w": "angular velocity"}
+            rest = np.round(self.rest_position[i].to_numpy(), 3).tolist()
+            raise SimulationError(
+                f"element {i} (rest position {rest} m) has a non-finite "
+                f"{', '.join(names[n] for n in which) or 'state'} at t = {when:.4f} s: the "
+                f"step diverged (a violent input or a dt above the stable {self.dt_limit:.3g} s).")
+        if bad[1] < NONE_BAD:
+            raise SimulationError(f"projectile {int(bad[1])} has a non-finite position or velocity at "
+                                  f"t = {self.time:.4f} s.")
+        if bad[2] < NONE_BAD:
+            raise SimulationError(f"debris piece {int(bad[2])} has a non-finite position or velocity "
+                                  f"at t = {self.time:.4f} s.")
+
+    @ti.kernel
+    def _find_nonfinite(self):
+        self.first_nonfinite[1] = NONE_BAD
+        self.first_nonfinite[2] = NONE_BAD
+        recorded = self.first_nonfinite[0] != NONE_BAD  # by a substep: keep the origin
+        for i in self.u:
+            if not recorded and self.alive[i] and not (_finite(self.u[i]) and _finite(self.v[i]) and _finite(self.q[i])
+                                      and _finite(self.w[i])):
+                ti.atomic_min(self.first_nonfinite[0], i)
+        for p in self.proj_x:
+            if self.proj_active[p] and not (_finite(self.proj_x[p]) and _finite(self.proj_v[p])):
+                ti.atomic_min(self.first_nonfinite[1], p)
+        if ti.static(self.crushing):
+            for k in range(self.debris.live_count()):
+                if not (_finite(self.debris.x[k]) and _finite(self.debris.v[k])):
+                    ti.atomic_min(self.first_nonfinite[2], k)
 
     def substep_separate(self, dt, t, debris_dt=0.0):
         """The same stages as `substep`, one kernel launch each (benchmark baseline)."""
@@ -375,6 +443,8 @@ class World:
     @ti.func
     def stage_grid_decide(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
         for _ in range(1):
+            if self.first_nonfinite[0] != NONE_BAD:
+                self.nonfinite_frozen[None] = 1
             self.rebuild[None] = self.drift_exceeded[None]
             if self.rebuild[None]:
                 self.drift_exceeded[None] = 0
@@ -606,6 +676,10 @@ class World:
             if not self.alive[i]:
                 v_old, w_old = vec3(0.0), vec3(0.0)
             v_new, w_new = v_old, w_old
+            if self.alive[i] and not self.nonfinite_frozen[None] and not (
+                    _finite(self.u[i]) and _finite(v_old) and _finite(self.q[i]) and _finite(w_old)):
+                ti.atomic_min(self.first_nonfinite[0], i)
+                self.nonfinite_time[None] = t
             if not self.kinematic[i] and self.alive[i]:
                 damp = 1.0 / (1.0 + self.global_damping[None] * dt)
                 v_new = (v_old + dt * self.inv_mass[i] * self.force[i]) * damp
