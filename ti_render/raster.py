@@ -141,6 +141,9 @@ class Rasterizer:
         self._radiance = ti.Vector.field(3, ti.f32, shape=(iw, ih))
         self._sample_depth = ti.field(ti.f32, shape=(iw, ih))
         self._shadow_bits = ti.field(ti.i32, shape=(self.shadow_res, self.shadow_res))
+        self._sphere_light = ti.Vector.field(4, ti.f32, shape=max(1, self.max_spheres))  # x, y, depth, r
+        self._sphere_index = ti.field(ti.i32, shape=max(1, self.max_spheres))  # balls in use
+        self._spheres_used = ti.field(ti.i32, shape=())
 
         # The largest triangle needs this many items; the queue must hold at
         # least that so every binning round makes progress.
@@ -329,15 +332,10 @@ class Rasterizer:
                 r0, r1, r2 = 3 * s, 3 * s + 1, 3 * s + 2
                 area = (poly[r1, 0] - poly[r0, 0]) * (poly[r2, 1] - poly[r0, 1]) - \
                        (poly[r1, 1] - poly[r0, 1]) * (poly[r2, 0] - poly[r0, 0])
-                if ti.static(mode == MODE_SHADOW):
-                    # Shadows come from both sides; make the winding CCW instead of culling.
-                    if area < 0.0:
-                        for k in ti.static(range(3)):
-                            held = poly[r1, k]
-                            poly[r1, k] = poly[r2, k]
-                            poly[r2, k] = held
-                        area = -area
-                if area > 0.0:  # back faces (clockwise on screen) are culled here
+                # Back faces (clockwise on screen) are culled here; in the shadow pass that
+                # keeps the faces towards the light (right x up = -forward), which is exact for
+                # closed pieces: a light ray enters every solid through a face towards it.
+                if area > 0.0:
                     mask |= 1 << s
                     for r in ti.static(range(3)):
                         lo_x = ti.min(lo_x, poly[r0 + r, 0])
@@ -371,21 +369,30 @@ class Rasterizer:
     @ti.kernel
     def _clear_shadow_with_spheres(self, sphere_center: ti.template(), sphere_radius: ti.template(),
                                    n_spheres: ti.i32):
-        # Spheres go into the shadow map analytically; this also clears it.
+        # Spheres go into the shadow map analytically; this also clears it. The balls in use
+        # (radius > 0) are listed first, in light space, so each texel tests only those.
+        r = self._shadow_radius[None]
+        for _ in range(1):
+            used = 0
+            for s in range(n_spheres):
+                rad = sphere_radius[s]
+                if rad > 0.0:
+                    d = sphere_center[s] - self._shadow_center[None]
+                    self._sphere_index[used] = s
+                    self._sphere_light[used] = ti.Vector([
+                        d.dot(self._shadow_right[None]), d.dot(self._shadow_up[None]),
+                        d.dot(self._shadow_forward[None]) + SHADOW_DEPTH_MARGIN * r, rad])
+                    used += 1
+            self._spheres_used[None] = used
         for i, j in self._shadow_bits:
-            r = self._shadow_radius[None]
             x = ((i + 0.5) / self.shadow_res * 2.0 - 1.0) * r
             y = ((j + 0.5) / self.shadow_res * 2.0 - 1.0) * r
             best = INF_DEPTH
-            for s in range(n_spheres):
-                d = sphere_center[s] - self._shadow_center[None]
-                cx = d.dot(self._shadow_right[None])
-                cy = d.dot(self._shadow_up[None])
-                cz = d.dot(self._shadow_forward[None]) + SHADOW_DEPTH_MARGIN * r
-                rad = sphere_radius[s]
-                d2 = (x - cx) ** 2 + (y - cy) ** 2
-                if d2 < rad * rad:
-                    best = ti.min(best, ti.max(cz - ti.sqrt(rad * rad - d2), 0.0))
+            for k in range(self._spheres_used[None]):
+                c = self._sphere_light[k]
+                d2 = (x - c[0]) ** 2 + (y - c[1]) ** 2
+                if d2 < c[3] * c[3]:
+                    best = ti.min(best, ti.max(c[2] - ti.sqrt(c[3] * c[3] - d2), 0.0))
             self._shadow_bits[i, j] = ti.bit_cast(ti.f32(best), ti.i32)
 
     @ti.kernel
@@ -523,8 +530,7 @@ class Rasterizer:
 
     @ti.kernel
     def _shade(self, vertices: ti.template(), triangles: ti.template(), tri_material: ti.template(),
-               sphere_center: ti.template(), sphere_radius: ti.template(), n_spheres: ti.i32,
-               spot: ti.template()):
+               sphere_center: ti.template(), spot: ti.template()):
         for px, py in self._radiance:
             eye = self._cam_eye[None]
             forward = self._cam_forward[None]
@@ -544,9 +550,10 @@ class Rasterizer:
                 kind = KIND_TRIANGLE
                 best_z = ti.bit_cast(self._depth_bits[px, py], ti.f32)
             sphere_hit = -1
-            for s in range(n_spheres):
+            for k in range(self._spheres_used[None]):
+                s = self._sphere_index[k]
                 oc = eye - sphere_center[s]
-                rad = sphere_radius[s]
+                rad = self._sphere_light[k][3]
                 half_b = oc.dot(ray_dir)
                 disc = half_b * half_b - (oc.dot(oc) - rad * rad)
                 if disc >= 0.0:
@@ -636,7 +643,7 @@ class Rasterizer:
         is already rendered) adds its light, shadowed by that same map.
         """
         n_triangles = int(max(0, min(n_triangles, self.max_triangles, triangles.shape[0])))
-        n_spheres = int(max(0, min(n_spheres, sphere_center.shape[0])))
+        n_spheres = int(max(0, min(n_spheres, sphere_center.shape[0], self.max_spheres)))
         eye, forward, right, up = camera.basis()
         tan_y = camera.tan_half_fov()
         tan_x = tan_y * self.res[0] / self.res[1]
@@ -653,7 +660,7 @@ class Rasterizer:
         else:
             self._rasterize(vertices, triangles, tri_material, n_triangles, MODE_ID)
 
-        self._shade(vertices, triangles, tri_material, sphere_center, sphere_radius, n_spheres,
+        self._shade(vertices, triangles, tri_material, sphere_center,
                     0 if spotlight is None else spotlight)
         self._resolve()
 
