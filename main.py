@@ -258,7 +258,7 @@ def cmd_run(args):
 
 def cmd_bench(args):
     from bench import run_suite
-    if args.suite != "sim":  # the sim suite runs its configurations in subprocesses
+    if args.suite not in ("sim", "realtime"):  # these run their measurements in subprocesses
         init_taichi(args.arch)
     return run_suite(args.suite, args)
 
@@ -321,6 +321,11 @@ def build_parser():
     bench.add_argument("--arch", default="cpu", choices=ARCHS)
     bench.add_argument("--sizes", default="1000,4000,16000,64000", help="element counts")
     bench.add_argument("--repeats", type=positive_int, default=5)
+    bench.add_argument("--frames", type=positive_int, default=None,
+                       help="frames to time (realtime) or soak (stress); each suite has a default")
+    bench.add_argument("--baseline", default=None, metavar="REV",
+                       help="realtime: also measure this git revision, interleaved, for a "
+                            "before/after ratio from the same run")
     return parser
 
 

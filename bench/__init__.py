@@ -8,7 +8,7 @@ this module imports nothing heavy.
 import os
 import sys
 
-SUITES = ("sim", "dust", "debris", "volume", "control")
+SUITES = ("sim", "dust", "debris", "volume", "control", "accuracy", "realtime")
 
 
 def run_suite(name: str, args) -> int:

@@ -1,0 +1,62 @@
+"""One `bench realtime` measurement, run as a script against a source tree (this one, or a
+baseline revision checked out elsewhere), so it imports only what every revision has:
+scenes.get_scene, ti_render.window.WindowApp and Shot.step.
+
+    python realtime_worker.py SCENE WIDTH HEIGHT ARCH WARMUP_S FRAMES OUT_JSON
+
+The window is shown when a display exists (under Xvfb it costs what a user's window costs),
+else it renders headless. The scene first runs at full speed to WARMUP_S simulated seconds
+(so the timed frames show the destruction, not the wall at rest), then FRAMES displayed frames
+are timed one by one in the window's own loop, with its slow-motion budget.
+"""
+import json
+import os
+import statistics
+import sys
+import time
+
+STARTED = time.perf_counter()
+
+
+def main(argv):
+    scene_name, width, height, arch, warmup_s, frames, out = argv
+    width, height, frames, warmup_s = int(width), int(height), int(frames), float(warmup_s)
+    import taichi as ti
+    ti.init(arch=getattr(ti, arch), log_level=ti.ERROR, offline_cache=True, random_seed=0)
+    from scenes import get_scene
+    from ti_render.window import WindowApp
+
+    headless = not os.environ.get("DISPLAY")
+    app = WindowApp(get_scene(scene_name), res=(width, height), headless=headless)
+    app.loop(max_frames=1)
+    first_frame_s = time.perf_counter() - STARTED
+    shot = app.shot
+    while shot.world.time < warmup_s:   # full speed, not drawn
+        shot.step()
+    app.loop(max_frames=2)  # the budget measures its substep cost; dust renderer compiled
+    times, records = [], []
+    for _ in range(frames):
+        start = time.perf_counter()
+        t0 = shot.world.time
+        app.loop(max_frames=1)
+        times.append(time.perf_counter() - start)
+        records.append({"sim_dt": shot.world.time - t0, "substeps": shot.last_substeps,
+                        **{k: v for k, v in shot.ms.items()}})
+    total = sum(times)
+    stage_ms = {k: statistics.median(r[k] for r in records) for k in shot.ms}
+    ms = [1e3 * t for t in times]
+    result = {"scene": scene_name, "res": f"{width}x{height}", "arch": arch,
+              "window": "headless" if headless else "shown",
+              "fps": 1e3 / statistics.median(ms),
+              "realtime_factor": sum(r["sim_dt"] for r in records) / total,
+              "ms_per_frame": statistics.median(ms), "ms_spread": [min(ms), max(ms)],
+              "frames": frames, "warmup_s": warmup_s, "first_frame_s": first_frame_s,
+              "substeps_per_frame": statistics.median(r["substeps"] for r in records),
+              "stage_ms": stage_ms, "t_end": shot.world.time}
+    with open(out, "w") as f:
+        json.dump(result, f)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
