@@ -258,7 +258,7 @@ def cmd_run(args):
 
 def cmd_bench(args):
     from bench import run_suite
-    if args.suite not in ("sim", "realtime"):  # these run their measurements in subprocesses
+    if args.suite not in ("sim", "realtime", "scenes", "stress"):  # these run their measurements in subprocesses
         init_taichi(args.arch)
     return run_suite(args.suite, args)
 

@@ -8,7 +8,7 @@ this module imports nothing heavy.
 import os
 import sys
 
-SUITES = ("sim", "dust", "debris", "volume", "control", "accuracy", "realtime")
+SUITES = ("sim", "dust", "debris", "volume", "control", "accuracy", "realtime", "stress", "scenes")
 
 
 def run_suite(name: str, args) -> int:

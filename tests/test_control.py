@@ -172,13 +172,18 @@ def test_statue_hard_parts_stay_whole(statue_trials, speed):
 
 
 def test_statue_strong_impact_breaks_smaller(statue_trials):
-    """A strong impact yields small fragments, a weak one only large ones: the
-    element-weighted median fragment size falls and the fragment count rises over three
-    speeds."""
+    """A strong impact yields small fragments, a weak one only large ones: the fragment count
+    rises over three speeds and the element-weighted median fragment size (d50) of both the
+    medium and the strong impact is well below the weak one's.
+
+    Between the medium and the strong impact the d50 is not ordered: it is set by whether one
+    large piece holds together, which single runs decide chaotically (two builds of the same
+    model, differing only in float rounding, gave d50 98 and 52 at 8 m/s against 48 and 49
+    at 16 m/s); bench control reports the full curve."""
     runs = [statue_trials["hierarchy", s] for s in (WEAK, MEDIUM, STRONG)]
     d50 = [r["median_fragment_elements"] for r in runs]
     count = [r["fragments"] for r in runs]
-    assert d50[0] > d50[1] > d50[2], d50
+    assert d50[1] < 0.75 * d50[0] and d50[2] < 0.75 * d50[0], d50
     assert count[0] < count[1] < count[2], count
 
 

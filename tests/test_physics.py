@@ -249,3 +249,47 @@ def test_nan_guard_names_the_element_within_one_frame(arch):
     world.set_state(v=v)
     with pytest.raises(SimulationError, match=r"element 4 "):
         world.check_finite()
+
+
+def test_block_at_rest_falls_asleep_and_a_ball_wakes_it(arch):
+    """A bonded block resting on the ground sleeps after sleep_time and then does not move; a
+    ball dropped on it wakes it and moves it. With sleeping off, nothing sleeps."""
+    from ti_sim.config import Projectile
+    body = lattice((6, 3, 2), 0.1, origin=(0.0, 0.05, 0.0))
+    solver = SolverConfig()
+    world = World(body, MaterialConfig(), solver)
+    world.advance(0.5 * solver.sleep_time)
+    assert world.stats().elements_asleep == 0, "asleep before sleep_time of calm"
+    world.advance(solver.sleep_time + 0.1)
+    assert world.stats().elements_asleep == world.n_elements
+    x_asleep = world.state()["x"]
+    world.advance(0.5)
+    assert np.abs(world.state()["x"] - x_asleep).max() == 0.0, "a sleeper moved"
+    world.throw(Projectile(position=(0.25, 0.6, 0.05), velocity=(0.0, -3.0, 0.0), radius=0.1))
+    world.advance(0.1)
+    s = world.stats()
+    assert s.elements_asleep < world.n_elements // 2, f"{s.elements_asleep} still asleep after the hit"
+    assert np.abs(world.state()["x"] - x_asleep).max() > 1e-5
+    awake = World(body, MaterialConfig(), SolverConfig(sleep_speed=0.0))
+    awake.advance(2.0 * solver.sleep_time)
+    assert awake.stats().elements_asleep == 0
+
+
+def test_slowly_loaded_sleeper_wakes(cpu):
+    """A sleeping bar whose end is then pulled slowly (below the sleep speed) wakes element by
+    element through its changing bond forces and stretches along its whole length."""
+    spacing, n = 0.05, 10
+    kinematic = np.zeros(n, bool)
+    kinematic[[0, -1]] = True
+    world = World(lattice((n, 1, 1), spacing), MaterialConfig(), FREE_SPACE, kinematic=kinematic)
+    world.advance(2.0 * world.solver.sleep_time)
+    assert world.stats().elements_asleep == n - 2
+    v = np.zeros((n, 3), np.float32)
+    v[-1, 0] = 0.5 * world.solver.sleep_speed
+    world.set_state(v=v)
+    x0 = world.state()["x"][:, 0]
+    world.advance(0.5)
+    stretch = world.state()["x"][:, 0] - x0
+    # quasi-static: displacement grows linearly along the bar towards the pulled end
+    expected = stretch[-1] * np.arange(n) / (n - 1)
+    assert np.abs(stretch[1:-1] - expected[1:-1]).max() < 0.1 * stretch[-1], stretch

@@ -80,6 +80,7 @@ class Exporter:
                "bond_pair": w.bond_pair.to_numpy()[:w.n_bonds],
                "break_bond": log["bond"], "break_time": log["time"],
                "break_mode": np.asarray(log["mode"], dtype="U8"),
+               "break_count": np.int64(log["count"]),   # more than logged when the log filled
                "debris_offset": np.asarray(self.debris_offset, np.int64)}
         for key, parts in self.debris.items():
             width = {"position": (3,), "rotation": (4,)}.get(key, ())

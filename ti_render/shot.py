@@ -204,7 +204,8 @@ class Shot:
         """This frame's figures for --stats (one read of the world's totals)."""
         s = self.world.stats()
         return {"frame": self.frame_index - 1, "t": s.t, "substeps": self.last_substeps,
-                "elements_alive": s.elements_alive, "bonds_intact": s.bonds_intact,
+                "elements_alive": s.elements_alive, "elements_asleep": s.elements_asleep,
+                "bonds_intact": s.bonds_intact,
                 "bonds_broken": s.bonds_broken, "kinetic_energy": s.kinetic_energy,
                 "elastic_energy": s.elastic_energy, "grid_overflow": s.grid_overflow,
                 "elements_crushed": s.elements_crushed, "debris_alive": s.debris_alive,

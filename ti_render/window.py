@@ -24,8 +24,11 @@ from .shot import Shot
 
 ORBIT_SPEED = 4.0  # radians per window width dragged
 ZOOM_STEP = 1.15
-SIM_BUDGET_MS = 60.0
-"""Simulation time per displayed frame; beyond it the window shows slow motion."""
+TARGET_FPS = 30.0
+"""Displayed frames per second the window paces itself for."""
+SIM_MIN_MS = 15.0
+"""Simulation time a displayed frame always gets, even when drawing alone misses TARGET_FPS:
+the window then shows slow motion (and says so) rather than freezing the action."""
 OUT_DIR = "out"
 """Where P (screenshots) and V (recordings) write, relative to the working folder."""
 KEYS = (("left click", "throw a ball toward the cursor"), ("right drag", "orbit"),
@@ -52,6 +55,7 @@ class WindowApp:
         self.recorder = None
         self.drag_from = None
         self.fps = 0.0
+        self.draw_ms = 0.0    # last frame's wall time outside the simulation
         self.events = []      # (frame, event) for run --stats
         # panels as (x, y, width, height) in window fractions, y from the top
         self.panels = [(0.01, 0.01, 0.6, 0.3), (0.74, 0.01, 0.25, 0.42), (0.74, 0.44, 0.25, 0.55)]
@@ -67,7 +71,8 @@ class WindowApp:
                          "strength": 1.0, "dust": scene.dust.enabled, "debris": scene.crush.enabled,
                          "volume": self.look.get("volume_method", "hull"),
                          "samples": self.look.get("volume_samples") or 0,
-                         "spotlight": self.shot.spotlight is not None}
+                         "spotlight": self.shot.spotlight is not None,
+                         "sim_ms": getattr(self, "settings", {}).get("sim_ms", 0)}
         self.spotlight = self.shot.spotlight
         c = scene.control
         speeds = [float(np.linalg.norm(p.velocity)) for p in scene.projectiles]
@@ -165,6 +170,8 @@ class WindowApp:
                 self.shot.set_volume(st["volume"])
                 self.overlay.volume = self.shot.volume
             st["samples"] = g.slider_int("samples (0 = default)", st["samples"], 0, 256)
+            g.text(f"pace (live): {self.sim_budget_ms():.0f} ms of simulation per frame")
+            st["sim_ms"] = g.slider_int("sim ms (0 = auto)", st["sim_ms"], 0, 500)
             self.shot.volume_samples = st["samples"] or None
             if self.spotlight is not None and g.button(f"spotlight: {'on' if st['spotlight'] else 'off'}"):
                 st["spotlight"] = not st["spotlight"]
@@ -221,12 +228,19 @@ class WindowApp:
             self.log(f"stop {self.recorder.path}")
             self.recorder = None
 
+    def sim_budget_ms(self):
+        """ms of simulation per displayed frame: the settings slider's value, or (0, auto) what
+        the last frame's drawing left of 1 / TARGET_FPS, at least SIM_MIN_MS."""
+        if self.settings.get("sim_ms"):
+            return float(self.settings["sim_ms"])
+        return max(SIM_MIN_MS, 1e3 / TARGET_FPS - self.draw_ms)
+
     def substep_budget(self):
-        """Substeps that fit SIM_BUDGET_MS at the last measured cost (None before measuring)."""
+        """Substeps that fit sim_budget_ms at the last measured cost (None before measuring)."""
         if not self.shot.last_substeps:
             return None
         per_substep = self.shot.ms["sim"] / self.shot.last_substeps
-        return max(1, int(SIM_BUDGET_MS / max(per_substep, 1e-3)))
+        return max(1, int(self.sim_budget_ms() / max(per_substep, 1e-3)))
 
     def hud(self):
         s = self.shot.world.stats()
@@ -238,7 +252,8 @@ class WindowApp:
             g.text(f"{self.shot.scene.name}  {self.fps:5.1f} fps  t = {s.t:6.2f} s  {pace}")
             if self.failure:
                 g.text(self.failure[:110])
-            g.text(f"elements {s.elements_alive}   bonds {s.bonds_intact} intact / {broken} broken")
+            g.text(f"elements {s.elements_alive} ({s.elements_asleep} asleep)   bonds {s.bonds_intact} "
+                   f"intact / {broken} broken")
             g.text(f"sim {ms['sim']:.1f} ms ({self.shot.last_substeps} substeps)  dust {ms['dust']:.1f}  "
                    f"raster {ms['raster']:.1f}  volume {ms['volume']:.1f} ms")
             if s.elements_crushed or s.debris_alive:
@@ -298,6 +313,7 @@ class WindowApp:
             self.overlay.draw(self.window, self.canvas, self.shot.camera, self.res[0] / self.res[1])
             now = time.perf_counter()
             self.fps = 0.9 * self.fps + 0.1 / max(now - last, 1e-6) if frames else 1.0 / max(now - last, 1e-6)
+            self.draw_ms = max(0.0, 1e3 * (now - last) - self.shot.ms["sim"])
             last = now
             self.hud()
             frames += 1

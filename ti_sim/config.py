@@ -87,12 +87,26 @@ class SolverConfig:
     """Gravitational acceleration, m/s^2 (y is up)."""
     dt: float | None = None
     """Substep, s. None: derived from the stiffest spring and lightest element
-    (dt = dt_safety * 2 / omega_max). A value above the stable limit is refused."""
-    dt_safety: float = 0.8
-    """Fraction of the stability limit 2/omega_max used when dt is derived, in (0, 1]. The bound
-    is a Gershgorin estimate: on the wall packing 1.0x ran stable and 1.5x blew up."""
+    (dt = dt_safety * the stable step bound). A value above the bound is refused."""
+    dt_safety: float = 1.0
+    """Fraction of the stable step bound used when dt is derived, in (0, 1]. The bound (bonds'
+    and contacts' stiffness and damping, Gershgorin) is conservative: bench stress measures the
+    real limit 1.4-2 times above it. On `wall` (bench accuracy) the default's impact stays
+    within 1.2e-5 m (1.2e-4 of the spacing, first order in dt) of a run at dt/8, and after
+    fracture its aggregates differ from that run less than a 0.1 mm nudge of the ball changes
+    them; 1.3 times the step (23% fewer substeps) moved the crushed dust mass by 100%, past the
+    largest nudge's 71%."""
     global_damping: float = 0.0
     """Velocity damping rate, 1/s (0 for physics; >0 only for dynamic relaxation to statics)."""
+    sleep_speed: float = 1.0e-3
+    """An element whose speed (and spin times radius) stays below this, m/s, for sleep_time
+    falls asleep: it is not integrated and its bonds to other sleepers are not evaluated. It
+    wakes when a bonded or touching neighbour moves faster than this, a projectile touches
+    it or a bond of it breaks. 0 turns sleeping off. Over sleep_time a steady acceleration
+    above sleep_speed / sleep_time (0.01 m/s^2 by default) keeps an element awake, so a
+    piece starting to tip over does not freeze."""
+    sleep_time: float = 0.1
+    """Seconds of calm before an element sleeps (see sleep_speed)."""
     ground: bool = True
     """Collide with the ground plane y = 0."""
     max_projectiles: int = 16
@@ -112,6 +126,8 @@ class SolverConfig:
             _positive(owner, "dt", self.dt)
         _in_range(owner, "dt_safety", self.dt_safety, 0.0, 1.0, lo_open=True)
         _in_range(owner, "global_damping", self.global_damping, 0.0, 1e6)
+        _in_range(owner, "sleep_speed", self.sleep_speed, 0.0, 1.0)
+        _positive(owner, "sleep_time", self.sleep_time)
         for name in ("max_projectiles", "cell_capacity", "neighbor_capacity", "break_log_capacity"):
             value = getattr(self, name)
             if not (isinstance(value, int) and value >= 1):
@@ -199,13 +215,19 @@ class DustConfig:
     enabled: bool = False
     resolution: int = 32
     """Cells along the longest side of the dust domain (cubic cells). 32 on the CPU: a frame
-    costs ~45 ms there at 32^3 and ~190 ms at 64^3 (bench dust)."""
+    costs ~45 ms there at 32^3 and ~190 ms at 64^3 (bench dust). Affordable, not converged
+    (bench accuracy): against 64^3 a 32^3 grid puts 87% of a plume's mass in other 0.25 m
+    blocks after 1 s (48^3: 74% at about 4x the cost), so the grid sets the look of the dust,
+    not a converged answer."""
     padding: float = 1.5
     """Margin around the object's bounds, m, on each side (the ground is the bottom)."""
     height: float = 4.0
     """Height of the domain above the ground, m, at least."""
     pressure_iterations: int = 40
-    """Iterations of the pressure solver per frame."""
+    """Iterations of the pressure solver per frame. 40 red-black sweeps (warm-started) leave
+    max|div| at 9e-4 of its value before the projection at 32^3 and move 0.4% of the dust mass
+    against 640 sweeps, 200x below the grid's own error (20: 1.2%; bench accuracy); the residual
+    at a fixed count grows with the resolution, so raise both together."""
     pressure_solver: str = "rbgs"
     """'jacobi' or 'rbgs' (red-black Gauss-Seidel)."""
     buoyancy: float = 0.05

@@ -16,7 +16,7 @@ from . import bonds as bondlib
 from . import crushing
 from . import debris as debrislib
 from .config import ConfigError, CrushConfig, MaterialConfig, Projectile, SimulationError, SolverConfig
-from .contacts import CONTACT_STIFFNESS_FACTOR, contact_force, contact_stiffness, damping_coefficient, effective_radius
+from .contacts import contact_force, contact_stiffness, damping_coefficient, effective_radius
 from .rigid import quat_from_rotvec, quat_mul, vec3, vec4
 
 NEIGHBOR_SKIN = 0.25
@@ -29,10 +29,21 @@ MAX_PIECES_PER_ELEMENT = 4096
 GROUND_RADIUS = 1.0e6
 """Radius standing in for the rigid ground in r_eff = 2 r_i r_j / (r_i + r_j) (-> 2 r_i)."""
 
-STAGES = ("grid_decide", "grid_clear", "grid_insert", "grid_sort", "neighbor_lists", "bonds",
+STAGES = ("grid_decide", "grid_clear", "grid_insert", "grid_sort", "neighbor_lists", "sleep", "bonds",
           "element_forces", "projectile_forces", "integrate", "crush", "debris")
 """Top-level loops of one substep, in order; the megakernel runs them in one launch (crush and
-debris are compiled in only when the scene crushes)."""
+debris are compiled in only when the scene crushes, sleep only when sleeping is on)."""
+
+WAKE_ACCELERATION = 0.1
+"""m/s^2: a sleeper wakes when the pull of its bonds changes by this much per unit mass. Above
+float32 noise of the bond forces (about 0.01 m/s^2 on the wall), and small: an element it
+leaves asleep would have moved under 0.5 mm in the default sleep_time."""
+
+ENERGY_GUARD = 2.0
+"""A frame ending with its energy grown by more than (ENERGY_GUARD - 1) times the energy the
+scene was given (its state after the first substep since a reset, plus every ball thrown
+since; at least the energy of lifting the object by one element radius) stops the run: a
+divergence that stays finite. The violent inputs of bench stress peak at 0.96 of the budget."""
 
 DEBRIS_EVERY = 8
 """Debris moves every this many substeps (with that many times dt): points need no elastic
@@ -65,6 +76,7 @@ class FrameStats:
     elastic_energy: float
     gravity_energy: float
     grid_overflow: int
+    elements_asleep: int = 0
     elements_crushed: int = 0
     debris_alive: int = 0
     debris_overflow: int = 0
@@ -90,6 +102,7 @@ class World:
         self.crush = crush if crush is not None and crush.enabled else None
         self.dust = dust  # a DustGrid, or None: no dust stage is compiled
         self.crushing, self.has_dust = self.crush is not None, dust is not None  # ti.static flags
+        self.sleeping = solver.sleep_speed > 0.0
         self.seed = seed
         n = packing.positions.shape[0]
         mass, inertia = bondlib.element_mass_properties(packing.volumes, material.density)
@@ -98,9 +111,9 @@ class World:
         self.n_elements, self.n_bonds = n, len(consts["pair"])
         self.total_mass = float(mass.sum())
         r_min = float(packing.radii.min())
-        k_ground = CONTACT_STIFFNESS_FACTOR * material.youngs_modulus * 2.0 * float(packing.radii.max())
-        self.omega_max = bondlib.stability_omega(packing, consts, mass, inertia, k_ground)
-        self.dt_limit = 2.0 / self.omega_max
+        self.omega_max, self.gamma_max = bondlib.stability_limits(packing, consts, mass, inertia, material,
+                                                                     ground=solver.ground)
+        self.dt_limit = float(bondlib.stable_step(self.omega_max, self.gamma_max))
         if solver.dt is not None and solver.dt > self.dt_limit:
             raise ConfigError(f"solver.dt = {solver.dt:.3g} s is above the stable limit "
                               f"{self.dt_limit:.3g} s of this material and packing; use at most "
@@ -150,6 +163,14 @@ class World:
         self.force = ti.Vector.field(3, f32, n)
         self.torque = ti.Vector.field(3, f32, n)
         self.alive = ti.field(i32, n)            # 0 once crushed: no contacts, no drawing
+        if self.sleeping:
+            # `asleep` as integrated last substep, `asleep_next` decided this substep (double-
+            # buffered, so the wake test reads every neighbour's state of one instant)
+            self.asleep = ti.field(i32, n)
+            self.asleep_next = ti.field(i32, n)
+            self.calm_time = ti.field(f32, n)        # s below the sleep speed
+            self.sleep_force = ti.Vector.field(3, f32, n)   # bond force and torque when it
+            self.sleep_torque = ti.Vector.field(3, f32, n)  # fell asleep: a change wakes it
         if self.crush is not None:
             self.volume = ti.field(f32, n)          # m^3, clipped cell
             self.element_size = ti.field(f32, n)    # m, cube root of the volume
@@ -183,6 +204,9 @@ class World:
         self.cell_count = ti.field(i32, self.table_size)
         self.cell_items = ti.field(i32, (self.table_size, solver.cell_capacity))
         self.grid_cell = ti.Vector.field(3, i32, n)  # cell each element was binned in
+        # 0 when its bucket was full: it then takes no contacts at all, since nothing walking
+        # the grid (elements, balls) can find it and a one-sided contact would make energy
+        self.in_grid = ti.field(i32, n)
         # Verlet lists: contact candidates within r_i + r_j + skin, rebuilt (with the grid) only
         # when some element has moved more than skin / 2 since the last build
         self.neighbor_capacity = solver.neighbor_capacity
@@ -198,6 +222,7 @@ class World:
         self.contact_zeta = ti.field(f32, ())
         self.friction = ti.field(f32, ())
         self.global_damping = ti.field(f32, ())
+        self.sleep_speed = ti.field(f32, ())
         # diagnostics
         self.broken_count = ti.field(i32, len(bondlib.MODES) + 1)
         self.grid_overflow = ti.field(i32, ())
@@ -216,6 +241,7 @@ class World:
         self.nonfinite_time = ti.field(f32, ())
         self.totals = ti.field(f32, 6)  # kinetic, bond, contact, gravity energy; live, debris mass
         self.alive_total = ti.field(i32, ())
+        self.asleep_total = ti.field(i32, ())
         self.intact_total = ti.field(i32, ())
 
     def _upload(self, packing, mass, inertia, kin, consts):
@@ -261,6 +287,7 @@ class World:
         self.contact_zeta[None] = -math.log(e) / math.sqrt(math.pi ** 2 + math.log(e) ** 2)
         self.friction[None] = friction if friction is not None else m.friction
         self.global_damping[None] = global_damping if global_damping is not None else s.global_damping
+        self.sleep_speed[None] = s.sleep_speed
 
     def reset(self):
         """Back to the rest state: all bonds intact, no projectiles, t = 0."""
@@ -272,6 +299,8 @@ class World:
         self.time = 0.0
         self.debris_clock = 0.0
         self.projectiles_used = 0
+        self.energy_budget = None  # J; set after the next substep (see check_energy)
+        self.driven = False
 
     @ti.kernel
     def _reset_state(self):
@@ -283,6 +312,10 @@ class World:
             self.proj_radius[p] = 0.0  # inactive balls are not drawn
             self.proj_kinetic[p] = 0.0
         for i in self.kinetic:
+            if ti.static(self.sleeping):
+                self.asleep[i] = 0
+                self.asleep_next[i] = 0
+                self.calm_time[i] = 0.0
             self.kinetic[i] = 0.0
             self.contact_energy[i] = 0.0
             self.gravity_energy[i] = 0.0
@@ -316,6 +349,7 @@ class World:
         limits = self.limit.to_numpy()
         self.limit.from_numpy(limits * 1e6)
         self.global_damping[None] = damping_rate
+        self.sleep_speed[None] = 0.0  # damped motion is slow long before it has converged
         self.advance(duration)
         self.limit.from_numpy(limits)
         self.set_parameters()
@@ -333,6 +367,10 @@ class World:
     def set_state(self, x=None, v=None, q=None, w=None):
         """Overwrite element state from numpy arrays (tests, prescribed kinematics)."""
         self.drift_exceeded[None] = 1  # positions may jump: rebuild the neighbour lists
+        self.energy_budget = None
+        # a kinematic element given a velocity does work on the object: no energy bound then
+        if v is not None:
+            self.driven = bool(np.any(np.asarray(v)[self.kinematic.to_numpy() == 1] != 0.0))
         if x is not None:
             self.u.from_numpy(np.ascontiguousarray(x - self.rest_position.to_numpy(), np.float32))
         for name, value in (("v", v), ("q", q), ("w", w)):
@@ -343,6 +381,10 @@ class World:
         """Activate a projectile slot (the oldest one is reused when the pool is full)."""
         slot = self.projectiles_used % self.n_projectiles
         self.projectiles_used += 1
+        if self.energy_budget is not None:
+            g = np.asarray(self.gravity[None].to_numpy(), np.float64)
+            self.energy_budget += projectile.mass * (0.5 * float(np.dot(projectile.velocity, projectile.velocity))
+                                                     - float(np.dot(g, projectile.position)))
         self._spawn(slot, ti.Vector(projectile.position), ti.Vector(projectile.velocity),
                     projectile.radius, projectile.mass)
         return slot
@@ -376,9 +418,43 @@ class World:
                 debris_dt, self.debris_clock = self.debris_clock, 0.0
             step(dt, self.time, debris_dt)
             self.time += dt
+            if self.energy_budget is None and self.guards_energy():
+                self.energy_budget = self.total_energy()  # once per reset: one sync
         self.check_finite()
+        self.check_energy()
         return count
 
+    def total_energy(self) -> float:
+        """Kinetic, elastic and gravitational energy of the elements and balls, J (one
+        reduction; gravity's zero at the ground, where every body is above it)."""
+        s = self.stats()
+        g = self.gravity[None].to_numpy()
+        balls = self.proj_active.to_numpy() == 1
+        lift = -(self.proj_x.to_numpy()[balls] @ g) * self.proj_mass.to_numpy()[balls]
+        return s.kinetic_energy + s.elastic_energy + s.gravity_energy + float(lift.sum())
+
+    def guards_energy(self) -> bool:
+        """Whether the energy bound applies: not while a kinematic element is driven (it does
+        work) or damping relaxes the object."""
+        return not self.driven and self.global_damping[None] == 0.0
+
+    def check_energy(self):
+        """Raise SimulationError when the frame's energy grew past the budget (see
+        ENERGY_GUARD): a divergence that has not reached inf yet; names the fastest element."""
+        if self.energy_budget is None or not self.guards_energy():
+            return
+        energy = self.total_energy()
+        scale = max(abs(self.energy_budget), self.total_mass * max(float(np.linalg.norm(
+            self.gravity[None].to_numpy())), 1.0) * self.max_radius)
+        if energy - self.energy_budget > (ENERGY_GUARD - 1.0) * scale:
+            speed = np.linalg.norm(self.v.to_numpy(), axis=1) * self.alive.to_numpy()
+            i = int(np.argmax(speed))
+            rest = np.round(self.rest_position[i].to_numpy(), 3).tolist()
+            raise SimulationError(
+                f"element {i} (rest position {rest} m) moves at {speed[i]:.3g} m/s: the total energy "
+                f"{energy:.3g} J has grown past {ENERGY_GUARD:g} times what the scene was given "
+                f"({self.energy_budget:.3g} J) by t = {self.time:.4f} s, so the step diverged (a violent "
+                f"input or a dt above the stable {self.dt_limit:.3g} s).")
     def check_finite(self):
         """Raise SimulationError naming the first element (then projectile, debris piece) whose
         state is not finite; one small kernel and one read, so a NaN is caught in the frame
@@ -465,6 +541,7 @@ class World:
                 self.binned_u[i] = self.u[i]
                 h = self.bucket_of(cell)
                 slot = ti.atomic_add(self.cell_count[h], 1)
+                self.in_grid[i] = 1 if slot < self.cell_capacity else 0
                 if slot < self.cell_capacity:
                     self.cell_items[h, slot] = i
                 else:
@@ -491,7 +568,7 @@ class World:
                 reach = ri + self.max_radius + self.skin
                 lo, hi = self.cell_of(xi - reach), self.cell_of(xi + reach)
                 count = 0
-                if not self.alive[i]:
+                if not (self.alive[i] and self.in_grid[i]):
                     hi = lo - 1  # an empty range
                 for cx, cy, cz in ti.ndrange((lo[0], hi[0] + 1), (lo[1], hi[1] + 1), (lo[2], hi[2] + 1)):
                     cell = ti.Vector([cx, cy, cz])
@@ -509,11 +586,84 @@ class World:
                 self.neighbor_count[i] = count
 
     @ti.func
+    def speed(self, i):
+        """Fastest surface speed of element i, m/s."""
+        return ti.max(self.v[i].norm(), self.w[i].norm() * self.radius[i])
+
+    @ti.func
+    def moving(self, j, threshold):
+        return self.alive[j] and not self.asleep[j] and self.speed(j) > threshold
+
+    @ti.func
+    def still(self, i):
+        """Asleep this substep (a crushed element is not: its bonds must see it go)."""
+        s = False
+        if ti.static(self.sleeping):
+            s = self.alive[i] and self.asleep_next[i]
+        return s
+
+    @ti.func
+    def bond_gather(self, i, force):
+        """`force` plus i's bond forces, the sum of its bond torques, and its share of their
+        strain energy (summed in bond order: the same run gives the same bits)."""
+        torque, stored = vec3(0.0), 0.0
+        for k in range(self.bond_offset[i], self.bond_offset[i + 1]):
+            b = self.bond_slot[k]
+            stored += 0.5 * self.bond_energy[b]
+            if self.bond_pair[b][0] == i:
+                force += self.bond_force[b]
+                torque += self.bond_torque_i[b]
+            else:
+                force -= self.bond_force[b]
+                torque += self.bond_torque_j[b]
+        return force, torque, stored
+
+    @ti.func
+    def stage_sleep(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
+        # decides asleep_next from the state at the substep's start; nothing here writes what
+        # another element reads, so the outcome is independent of thread order
+        if ti.static(self.sleeping):
+            for i in self.u:
+                threshold = self.sleep_speed[None]
+                asleep = 0
+                if self.alive[i] and self.kinematic[i]:
+                    asleep = 1 if self.speed(i) == 0.0 else 0  # anchored: still; driven: not
+                elif self.alive[i] and self.asleep[i]:
+                    asleep = 1
+                    for k in range(self.bond_offset[i], self.bond_offset[i + 1]):
+                        b = self.bond_slot[k]
+                        j = self.bond_pair[b][0] + self.bond_pair[b][1] - i
+                        if self.bond_state[b] == bondlib.INTACT and self.moving(j, threshold):
+                            asleep = 0
+                    xi, reach = self.position(i), self.radius[i] + self.skin
+                    for s in range(self.neighbor_count[i]):
+                        j = self.neighbors[i, s]
+                        if self.moving(j, threshold) and (self.position(j) - xi).norm() < reach + self.radius[j]:
+                            asleep = 0
+                    for p in range(self.n_projectiles):
+                        if self.proj_active[p] and (self.proj_x[p] - xi).norm() < reach + self.proj_radius[p]:
+                            asleep = 0
+                    if not asleep:
+                        self.calm_time[i] = 0.0
+                elif self.alive[i]:
+                    # slow for sleep_time: a steady acceleration above sleep_speed / sleep_time
+                    # would have carried it past sleep_speed within that time
+                    if self.speed(i) < threshold:
+                        self.calm_time[i] += dt
+                        if self.calm_time[i] >= ti.static(self.solver.sleep_time):
+                            asleep = 1
+                    else:
+                        self.calm_time[i] = 0.0
+                self.asleep_next[i] = asleep
+
+    @ti.func
     def stage_bonds(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
         for b in range(self.n_bonds):
+            i, j = self.bond_pair[b][0], self.bond_pair[b][1]
+            if self.still(i) and self.still(j):
+                continue  # both at rest: force, torques and energy stay as stored
             force, torque_i, torque_j, energy = vec3(0.0), vec3(0.0), vec3(0.0), 0.0
             if self.bond_state[b] == bondlib.INTACT:
-                i, j = self.bond_pair[b][0], self.bond_pair[b][1]
                 force, torque_i, torque_j, energy, measures_sqr = bondlib.bond_response(
                     self.u[i], self.u[j], self.rest_offset[b], self.q[i], self.q[j], self.v[i], self.v[j],
                     self.w[i], self.w[j], self.attach_i[b], self.attach_j[b],
@@ -592,19 +742,23 @@ class World:
     @ti.func
     def stage_element_forces(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
         for i in self.u:
+            if ti.static(self.sleeping):
+                if self.still(i) and not self.kinematic[i]:
+                    # a sleeper wakes at once when the pull of its bonds changes (a neighbour
+                    # awake and loading it, however slowly)
+                    f_b, t_b, _ = self.bond_gather(i, vec3(0.0))
+                    if not self.asleep[i]:  # fell asleep this substep
+                        self.sleep_force[i] = f_b
+                        self.sleep_torque[i] = t_b
+                    elif ti.max((f_b - self.sleep_force[i]).norm() * self.inv_mass[i],
+                                (t_b - self.sleep_torque[i]).norm() * self.inv_inertia[i] * self.radius[i]) \
+                            > WAKE_ACCELERATION:
+                        self.asleep_next[i] = 0
+                        self.calm_time[i] = 0.0
+            if self.still(i):
+                continue  # not integrated this substep; its bonds' stored energy is unchanged
             xi, ri = self.position(i), self.radius[i]
-            force = self.mass[i] * self.gravity[None]
-            torque = vec3(0.0)
-            stored = 0.0
-            for k in range(self.bond_offset[i], self.bond_offset[i + 1]):
-                b = self.bond_slot[k]
-                stored += 0.5 * self.bond_energy[b]  # its share of each bond's strain energy
-                if self.bond_pair[b][0] == i:
-                    force += self.bond_force[b]
-                    torque += self.bond_torque_i[b]
-                else:
-                    force -= self.bond_force[b]
-                    torque += self.bond_torque_j[b]
+            force, torque, stored = self.bond_gather(i, self.mass[i] * self.gravity[None])
             if ti.static(self.crushing):
                 if self.alive[i] and not self.kinematic[i] and stored > self.crush_threshold[i]:
                     self.crush_pending[i] = 1
@@ -635,7 +789,7 @@ class World:
             torque += tq
             energy += e
             for p in range(self.n_projectiles):
-                if self.proj_active[p] and self.alive[i]:
+                if self.proj_active[p] and self.alive[i] and self.in_grid[i]:
                     f, tq, e = self.element_projectile_contact(i, p)
                     force += f
                     torque += tq
@@ -673,14 +827,15 @@ class World:
         # symplectic Euler: v(t+dt) from F(t), then x(t+dt) from v(t+dt); q by the exp map
         for i in self.u:
             v_old, w_old = self.v[i], self.w[i]
-            if not self.alive[i]:
+            still = self.still(i) and not self.kinematic[i]
+            if not self.alive[i] or still:
                 v_old, w_old = vec3(0.0), vec3(0.0)
             v_new, w_new = v_old, w_old
             if self.alive[i] and not self.nonfinite_frozen[None] and not (
                     _finite(self.u[i]) and _finite(v_old) and _finite(self.q[i]) and _finite(w_old)):
                 ti.atomic_min(self.first_nonfinite[0], i)
                 self.nonfinite_time[None] = t
-            if not self.kinematic[i] and self.alive[i]:
+            if not self.kinematic[i] and self.alive[i] and not still:
                 damp = 1.0 / (1.0 + self.global_damping[None] * dt)
                 v_new = (v_old + dt * self.inv_mass[i] * self.force[i]) * damp
                 w_new = (w_old + dt * self.inv_inertia[i] * self.torque[i]) * damp
@@ -693,7 +848,10 @@ class World:
             self.u[i] += dt * v_new
             if (self.u[i] - self.binned_u[i]).norm_sqr() > 0.25 * self.skin * self.skin:
                 self.drift_exceeded[None] = 1  # every writer stores 1: no atomic needed
-            self.q[i] = quat_mul(quat_from_rotvec(w_new * dt), self.q[i]).normalized()
+            if not still:
+                self.q[i] = quat_mul(quat_from_rotvec(w_new * dt), self.q[i]).normalized()
+            if ti.static(self.sleeping):
+                self.asleep[i] = self.asleep_next[i]
         for p in self.proj_x:
             if self.proj_active[p]:
                 v_old = self.proj_v[p]
@@ -833,6 +991,7 @@ class World:
         self.stage_grid_insert(dt, t, debris_dt)
         self.stage_grid_sort(dt, t, debris_dt)
         self.stage_neighbor_lists(dt, t, debris_dt)
+        self.stage_sleep(dt, t, debris_dt)
         self.stage_bonds(dt, t, debris_dt)
         self.stage_element_forces(dt, t, debris_dt)
         self.stage_projectile_forces(dt, t, debris_dt)
@@ -858,8 +1017,11 @@ class World:
             self.totals[k] = 0.0
         self.intact_total[None] = 0
         self.alive_total[None] = 0
+        self.asleep_total[None] = 0
         for i in self.u:
             self.alive_total[None] += self.alive[i]
+            if ti.static(self.sleeping):
+                self.asleep_total[None] += self.asleep[i] * (1 - self.kinematic[i])
             self.totals[4] += self.mass[i] * self.alive[i]
             self.totals[0] += self.kinetic[i]
             self.totals[2] += self.contact_energy[i]
@@ -889,19 +1051,23 @@ class World:
                          mass_debris=float(totals[5]), mass_dust=float(self.mass_to_dust[None]))
         return FrameStats(
             t=self.time, elements_alive=int(self.alive_total[None]), bonds_intact=int(self.intact_total[None]),
+            elements_asleep=int(self.asleep_total[None]),
             bonds_broken={name: int(broken[k + 1]) for k, name in enumerate(bondlib.MODES)},
             kinetic_energy=float(totals[0]), elastic_energy=float(totals[1] + totals[2]),
             gravity_energy=float(totals[3]), grid_overflow=int(self.grid_overflow[None]),
             mass_elements=float(totals[4]), **crush)
 
     def break_log(self) -> dict:
-        """Logged breaks sorted by (time, bond): bond, mode name, time (s), position (m)."""
-        count = min(int(self.log_count[None]), self.log_capacity)
+        """Logged breaks sorted by (time, bond): bond, mode name, time (s), position (m); with
+        `count`, every break so far, and `truncated`, whether the log was too small for them."""
+        total = int(self.log_count[None])
+        count = min(total, self.log_capacity)
         bond = self.log_bond.to_numpy()[:count]
         time = self.log_time.to_numpy()[:count]
         order = np.lexsort((bond, time))
         return {"bond": bond[order], "mode": [bondlib.MODES[m - 1] for m in self.log_mode.to_numpy()[:count][order]],
-                "time": time[order], "position": self.log_position.to_numpy()[:count][order]}
+                "time": time[order], "position": self.log_position.to_numpy()[:count][order],
+                "count": total, "truncated": total > self.log_capacity}
 
     def state(self) -> dict:
         """Element and projectile state as numpy arrays (one sync; not for the frame loop)."""

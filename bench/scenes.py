@@ -1,0 +1,215 @@
+"""`python main.py bench scenes`: what each scene computes, what it costs, and proof that what
+it does not use costs nothing. Results: bench/results/scenes.json and scenes.png.
+
+For every scene, two fresh processes (one with Taichi's kernel profiler, for the launches; one
+without, for the timings) build the Shot at 640x360 and draw FRAMES frames at full speed, the
+first ones before anything breaks. It reports
+- the stages the scene enables (crushing and debris, dust, spotlight, control map);
+- the bytes of Taichi fields each part allocates (a disabled part must hold none);
+- the top-level loops compiled into the substep megakernel (crushing adds its own) and which
+  kernels ran at all, by stage (a disabled stage must launch none);
+- the median ms per frame of each stage, before the first dust and after it;
+- how little inactive regions cost: frames whose dust step was skipped (no dust yet), the
+  share of dust bricks that are occupied, of pixels the hull marcher entered, and of debris
+  pieces asleep.
+"""
+import datetime
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+
+from bench import machine_name, note
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+RESULTS = os.path.join(ROOT, "bench", "results")
+FRAMES = 24
+RES = (640, 360)
+STAGE_OF_KERNEL = (
+    # (kernel name prefix, stage): the first match wins
+    ("substep", "sim"), ("_reduce", "sim"), ("_find_nonfinite", "sim"), ("_spawn", "sim"),
+    ("update_debris", "raster"), ("update", "raster"), ("_begin_frame", "raster"),
+    ("_clear_shadow", "raster"), ("_bin", "raster"), ("_take_deferred", "raster"),
+    ("_raster", "raster"), ("_shade", "raster"), ("_resolve", "raster"),
+    ("_bricks", "volume"), ("_light", "volume"), ("_march", "volume"), ("_slices", "volume"),
+    ("_spot", "volume"), ("_composite", "volume"),
+    ("_apply_sources", "dust"), ("_cell_velocity", "dust"), ("_advect", "dust"), ("_curl", "dust"),
+    ("_vorticity", "dust"), ("_body_forces", "dust"), ("_dissipate", "dust"), ("_enforce", "dust"),
+    ("_compute_divergence", "dust"), ("_rbgs", "dust"), ("_jacobi", "dust"), ("_subtract", "dust"),
+    ("_mark_solids", "dust"), ("_clear_solids", "dust"), ("_average_solid", "dust"),
+    ("_copy_velocity", "dust"), ("_sum_density", "dust"), ("_residual", "dust"),
+    ("_clear", "spotlight"), ("_setup", "spotlight"), ("_spheres", "spotlight"),
+    ("snode_", "host reads"), ("tensor_to", "host reads"), ("ext_arr", "host reads"),
+)
+
+
+def field_bytes(obj) -> int:
+    """Bytes of the Taichi fields that are attributes of obj."""
+    import numpy as np
+    import taichi as ti
+    from taichi.lang.field import Field
+    from taichi.lang.matrix import MatrixField
+    total = 0
+    for value in vars(obj).values():
+        if isinstance(value, Field):
+            per = value.n * value.m if isinstance(value, MatrixField) else 1
+            size = 8 if value.dtype in (ti.f64, ti.i64) else 4
+            total += int(np.prod(value.shape)) * per * size
+    return total
+
+
+def launched_kernels() -> dict:
+    """{kernel task name: launches} since the profiler was last cleared."""
+    import taichi as ti
+    from taichi.profiler.kernel_profiler import get_default_kernel_profiler
+    ti.sync()
+    profiler = get_default_kernel_profiler()
+    profiler._update_records()  # the public API only prints
+    counts = {}
+    for record in profiler._traced_records:
+        counts[record.name] = counts.get(record.name, 0) + 1
+    return counts
+
+
+def stage_of(kernel: str) -> str:
+    for prefix, stage in STAGE_OF_KERNEL:
+        if kernel.startswith(prefix):
+            return stage
+    return "other"
+
+
+def worker(scene_name: str, out: str, profile: bool) -> int:
+    """One scene's figures; with `profile`, the kernel launches (the profiler syncs after
+    every kernel, so the timings come from a run without it)."""
+    import numpy as np
+    import taichi as ti
+    ti.init(arch=ti.cpu, kernel_profiler=profile, log_level=ti.ERROR, offline_cache=True, random_seed=0)
+    from scenes import get_scene
+    from ti_render.shot import Shot
+    scene = get_scene(scene_name)
+    shot = Shot(scene, res=RES)
+    w = shot.world
+    parts = {"world": w, "debris": getattr(w, "debris", None), "dust": w.dust,
+             "raster": shot.raster, "fragments": shot.fragments, "volume": shot.volume,
+             "spotlight": shot.spotlight}
+    memory = {k: field_bytes(v) if v is not None else 0 for k, v in parts.items()}
+    frames, launched = [], {}
+    for f in range(FRAMES):
+        ti.profiler.clear_kernel_profiler_info()
+        shot.ms.update(dust=0.0, volume=0.0)  # stages that do not run this frame report 0
+        shot.step()
+        dusty = w.dust is not None and w.dust.has_dust()
+        shot.draw()
+        record = {"frame": f, "dust": dusty, "ms": dict(shot.ms)}
+        if shot.volume is not None:
+            v = shot.volume
+            record["bricks_occupied"] = int(v.bricks_nonempty[None]) / int(np.prod(v.nbricks)) if dusty else 0.0
+            record["pixels_marched"] = int(v.pixels_marched[None]) / (RES[0] * RES[1]) if dusty else 0.0
+        if w.crushing:
+            n = min(int(w.debris.count[None]), w.debris.capacity)
+            from ti_sim.debris import ASLEEP
+            record["debris_alive"] = n
+            record["debris_asleep"] = int((w.debris.state.to_numpy()[:n] == ASLEEP).sum())
+        record["launches"] = {}
+        for name, count in (launched_kernels() if profile else {}).items():
+            launched[name] = launched.get(name, 0) + count
+            stage = stage_of(name)
+            record["launches"][stage] = record["launches"].get(stage, 0) + count
+        frames.append(record)
+    # the megakernel's top-level loops: offloaded tasks named substep_..._kernel_K
+    tasks = sorted({n for n in launched if n.startswith("substep")})
+    result = {"scene": scene_name, "elements": w.n_elements, "bonds": w.n_bonds,
+              "features": {"crushing": bool(w.crushing), "dust": w.dust is not None,
+                           "spotlight": shot.spotlight is not None,
+                           "control": scene.control.mode != "none"},
+              "field_bytes": memory, "substep_tasks": len(tasks), "kernels_launched": launched,
+              "frames": frames}
+    with open(out, "w") as f:
+        json.dump(result, f)
+    return 0
+
+
+
+
+def summarise(r: dict) -> dict:
+    frames = r["frames"]
+    stages = ("sim", "dust", "raster", "volume")
+    calm = [f for f in frames if not f["dust"]]
+    dusty = [f for f in frames if f["dust"]]
+    med = lambda rows, k: statistics.median(f["ms"][k] for f in rows) if rows else 0.0  # noqa: E731
+    kernels_by_stage = {}
+    for name, count in r["kernels_launched"].items():
+        kernels_by_stage.setdefault(stage_of(name), set()).add(name.split("_c")[0])
+    row = {"scene": r["scene"], "elements": r["elements"], "bonds": r["bonds"],
+           "features": r["features"], "field_mb": {k: v / 2 ** 20 for k, v in r["field_bytes"].items()},
+           "substep_tasks": r["substep_tasks"],
+           "kernels": {k: sorted(v) for k, v in kernels_by_stage.items()},
+           "frames_without_dust": len(calm), "frames_with_dust": len(dusty),
+           "ms_before_dust": {k: med(calm, k) for k in stages},
+           "launches_before_dust": {k: max((f["launches"].get(k, 0) for f in calm), default=0)
+                                    for k in ("dust", "volume")},
+           "ms_with_dust": {k: med(dusty, k) for k in stages}}
+    if dusty and "bricks_occupied" in dusty[-1]:
+        row["bricks_occupied"] = statistics.median(f["bricks_occupied"] for f in dusty)
+        row["pixels_marched"] = statistics.median(f["pixels_marched"] for f in dusty)
+    if "debris_alive" in frames[-1]:
+        row["debris_alive"], row["debris_asleep"] = frames[-1]["debris_alive"], frames[-1]["debris_asleep"]
+    return row
+
+
+def run(args) -> int:
+    from scenes import SCENES
+    rows, failures = [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in SCENES:
+            note(f"bench scenes: {name}: {FRAMES} frames at {RES[0]}x{RES[1]} with the kernel profiler ...")
+            result = {}
+            for mode in ("profile", "time"):
+                out = os.path.join(tmp, f"{name}-{mode}.json")
+                proc = subprocess.run([sys.executable, "-m", "bench.scenes", name, out, mode], cwd=ROOT,
+                                      capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=ROOT))
+                if proc.returncode != 0:
+                    note(f"  failed: {' | '.join(proc.stderr.strip().splitlines()[-3:])}")
+                    break
+                with open(out) as f:
+                    result[mode] = json.load(f)
+            if len(result) < 2:
+                failures.append(name)
+                continue
+            timed = result["time"]
+            for f_timed, f_prof in zip(timed["frames"], result["profile"]["frames"]):
+                f_timed["launches"] = f_prof["launches"]
+            timed.update(kernels_launched=result["profile"]["kernels_launched"],
+                         substep_tasks=result["profile"]["substep_tasks"])
+            rows.append(summarise(timed))
+    doc = {"suite": "scenes", "machine": machine_name(), "arch": "cpu", "res": f"{RES[0]}x{RES[1]}",
+           "when": datetime.datetime.now(datetime.timezone.utc).astimezone().isoformat(timespec="seconds"),
+           "frames": FRAMES, "rows": rows, "failures": failures}
+    os.makedirs(RESULTS, exist_ok=True)
+    with open(os.path.join(RESULTS, "scenes.json"), "w") as f:
+        json.dump(doc, f, indent=1)
+    print_table(doc)
+    return doc if not failures else 1
+
+
+def print_table(doc):
+    on = lambda b: "yes" if b else "-"  # noqa: E731
+    print(f"{'scene':9s} {'elem':>5s} {'crush':>5s} {'dust':>4s} {'spot':>4s} {'ctrl':>4s} {'tasks':>5s} "
+          f"{'debris MB':>9s} {'dust MB':>7s} {'vol MB':>6s} {'spot MB':>7s} | ms before dust: sim dust raster volume"
+          f" | ms with dust: sim dust raster volume | bricks pixels asleep")
+    for r in doc["rows"]:
+        f, mb = r["features"], r["field_mb"]
+        b, d = r["ms_before_dust"], r["ms_with_dust"]
+        extra = (f"{r.get('bricks_occupied', 0):5.0%} {r.get('pixels_marched', 0):6.0%} "
+                 + (f"{r['debris_asleep']}/{r['debris_alive']}" if "debris_alive" in r else "-"))
+        print(f"{r['scene']:9s} {r['elements']:5d} {on(f['crushing']):>5s} {on(f['dust']):>4s} "
+              f"{on(f['spotlight']):>4s} {on(f['control']):>4s} {r['substep_tasks']:5d} "
+              f"{mb['debris']:9.2f} {mb['dust']:7.2f} {mb['volume']:6.2f} {mb['spotlight']:7.2f} | "
+              f"{b['sim']:6.0f} {b['dust']:4.0f} {b['raster']:6.0f} {b['volume']:6.0f} ({r['frames_without_dust']} fr) | "
+              f"{d['sim']:6.0f} {d['dust']:4.0f} {d['raster']:6.0f} {d['volume']:6.0f} ({r['frames_with_dust']} fr) | {extra}")
+
+
+if __name__ == "__main__":
+    sys.exit(worker(sys.argv[1], sys.argv[2], sys.argv[3] == "profile"))
