@@ -148,6 +148,10 @@ def render_video(scene, res, frames, fps, out, stats_path, seed, arch, look, exp
     last = records[-1]
     note(f"wrote {out}: {frames} frames, t = {last['t']:.2f} s, bonds broken "
          f"{sum(last['bonds_broken'].values())} of {shot.world.n_bonds}")
+    if last["grid_overflow"]:
+        note(f"warning: {last['grid_overflow']} times an element found its neighbour-grid cell or "
+             f"contact list full and went without those contacts; raise solver.cell_capacity "
+             f"or solver.neighbor_capacity.")
     return 0
 
 

@@ -68,10 +68,10 @@ class VolumeConfig:
     ambient: float = 0.35
     light_intensity: float = 1.8
     target_step: float = 1.0
-    """Hull marcher step, in cells, when render() gets no `samples`. One cell: on the wall's
-    dust (bench volume) a step near it leaves a display RMSE of about 3e-4 against a 16x finer
-    march, a quarter of 8-bit quantisation noise (1/255/sqrt(12) = 1.1e-3), at half the cost
-    of half a cell; `bench accuracy` plots the trade."""
+    """Hull marcher step, in cells, when render() gets no `samples`. One cell (41 samples per
+    diagonal on the wall's dust): display RMSE 1.5e-4 against 2048 samples, max 2.4/255,
+    about a seventh of 8-bit quantisation noise (1/255/sqrt(12) = 1.1e-3); half a cell costs a
+    third more for an invisible gain (bench accuracy)."""
     slices: int = 64
     """Slice count of the slice renderer when render() gets no `samples`."""
     threshold: float = 1e-6
