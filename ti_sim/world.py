@@ -45,6 +45,11 @@ scene was given (its state after the first substep since a reset, plus every bal
 since; at least the energy of lifting the object by one element radius) stops the run: a
 divergence that stays finite. The violent inputs of bench stress peak at 0.96 of the budget."""
 
+ENERGY_CHECK_SUBSTEPS = 128
+"""Substeps between energy checks (at a frame's end): every frame when a frame is a full 1/30 s,
+every few when the window simulates a few substeps per frame (a check costs a reduction and a
+read, about 2 ms on the wall)."""
+
 DEBRIS_EVERY = 8
 """Debris moves every this many substeps (with that many times dt): points need no elastic
 stability limit, only to move less than an element radius per step."""
@@ -300,6 +305,7 @@ class World:
         self.debris_clock = 0.0
         self.projectiles_used = 0
         self.energy_budget = None  # J; set after the next substep (see check_energy)
+        self.substeps_unchecked = 0
         self.driven = False
 
     @ti.kernel
@@ -421,7 +427,10 @@ class World:
             if self.energy_budget is None and self.guards_energy():
                 self.energy_budget = self.total_energy()  # once per reset: one sync
         self.check_finite()
-        self.check_energy()
+        self.substeps_unchecked += count
+        if self.substeps_unchecked >= ENERGY_CHECK_SUBSTEPS:
+            self.check_energy()
+            self.substeps_unchecked = 0
         return count
 
     def total_energy(self) -> float:
