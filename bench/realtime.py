@@ -140,8 +140,8 @@ def plot(doc, path):
     fig, ax = plt.subplots(figsize=(7, 3.2))
     for y, r in enumerate(rows):
         left = 0.0
-        for s in stages:
-            ax.barh(y, r["stage_ms"][s], left=left, label=s if y == 0 else None)
+        for k, s in enumerate(stages):
+            ax.barh(y, r["stage_ms"][s], left=left, color=f"C{k}", label=s if y == 0 else None)
             left += r["stage_ms"][s]
         ax.text(r["ms_per_frame"], y, f"  {r['fps']:.1f} fps, x{r['realtime_factor']:.3f} real time",
                 va="center", fontsize=8)
