@@ -98,17 +98,6 @@ def box_packing(extents, spacing, seed=0):
                      cache_dir=os.path.join(CACHE_DIR, "packing"))
 
 
-def unbonded(positions, radius):
-    """Unbonded spheres of one radius (cells of the sphere's volume), as a packing."""
-    from types import SimpleNamespace
-    pos = np.asarray(positions, np.float32)
-    return SimpleNamespace(
-        positions=pos, radii=np.full(len(pos), radius, np.float32),
-        volumes=np.full(len(pos), 4.0 / 3.0 * np.pi * radius ** 3), bonds=np.zeros((0, 2), np.int32),
-        bond_area=np.zeros(0, np.float32), bond_centroid=np.zeros((0, 3), np.float32),
-        bond_polar_moment=np.zeros(0, np.float32))
-
-
 def pile_positions(count=100, radius=0.05, bottom=2.0, seed=0):
     """`count` spheres in a loose heap (5 x 4 x 5 grid at 2.2 r, jittered by 5 % of r) whose
     lowest centres are at `bottom` m."""
@@ -309,7 +298,8 @@ def measure_contact_dt(count, restitution, iterations=8):
     pos = np.array([[0.0, 0.3, 0.0]]) if count == 1 else pile_positions(count, radius, bottom=0.5)
     duration = 0.6 if count == 1 else 0.8
     material = dataclasses.replace(SCENE.material, restitution=restitution)
-    world = World(unbonded(pos, radius), material, SolverConfig())
+    from ti_sim.packing import loose_spheres
+    world = World(loose_spheres(pos, radius), material, SolverConfig())
     ms, worst_at = [], {}
 
     def trial(f):
@@ -472,7 +462,8 @@ def case_pile(size, frames=None):
     from scenes.wall import SCENE
     from ti_sim.config import SolverConfig
     from ti_sim.world import World
-    world = World(unbonded(pile_positions(100, 0.05, 2.0), 0.05), SCENE.material, SolverConfig())
+    from ti_sim.packing import loose_spheres
+    world = World(loose_spheres(pile_positions(100, 0.05, 2.0), 0.05), SCENE.material, SolverConfig())
     record = run_frames(world, frames or (60 if size == "full" else 36))
     out = summarise(record, world)
     speeds = np.linalg.norm(world.state()["v"].astype(np.float64), axis=1)
@@ -487,7 +478,8 @@ def case_overlap(size, frames=None):
     from ti_sim.config import SolverConfig
     from ti_sim.world import World
     shape = (6, 6, 6) if size == "full" else (5, 4, 5)
-    world = World(unbonded(overlap_lattice(shape, 0.05, 0.5, 1.0), 0.05), SCENE.material, SolverConfig())
+    from ti_sim.packing import loose_spheres
+    world = World(loose_spheres(overlap_lattice(shape, 0.05, 0.5, 1.0), 0.05), SCENE.material, SolverConfig())
     record = run_frames(world, frames or (30 if size == "full" else 12))
     out = summarise(record, world)
     speeds = np.linalg.norm(world.state()["v"].astype(np.float64), axis=1)

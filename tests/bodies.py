@@ -3,6 +3,8 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from ti_sim.packing import loose_spheres as spheres  # noqa: F401  (unbonded elements of one radius)
+
 
 def lattice(shape, spacing, origin=(0.0, 0.0, 0.0)):
     """Cubic cells of edge `spacing` on a (nx, ny, nz) grid, bonded face to face: face area
@@ -26,12 +28,3 @@ def lattice(shape, spacing, origin=(0.0, 0.0, 0.0)):
         bond_centroid=(0.5 * (pos[bonds[:, 0]] + pos[bonds[:, 1]])).astype(np.float32),
         bond_polar_moment=np.full(nb, spacing ** 4 / 6.0, np.float32))
 
-
-def spheres(positions, radius):
-    """Unbonded elements of one radius (cells of the sphere's volume)."""
-    pos = np.asarray(positions, np.float32)
-    return SimpleNamespace(
-        positions=pos, radii=np.full(len(pos), radius, np.float32),
-        volumes=np.full(len(pos), 4.0 / 3.0 * np.pi * radius ** 3), bonds=np.zeros((0, 2), np.int32),
-        bond_area=np.zeros(0, np.float32), bond_centroid=np.zeros((0, 3), np.float32),
-        bond_polar_moment=np.zeros(0, np.float32))

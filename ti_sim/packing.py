@@ -478,6 +478,18 @@ def _jittered_grid(solid: _Solid, spacing: float, seed: int, jitter: float) -> n
     return grid[solid.contains(grid)]
 
 
+def loose_spheres(positions, radius):
+    """Unbonded elements of one radius (cells of the sphere's volume), as a packing: piles,
+    collisions and other contact-only bodies."""
+    from types import SimpleNamespace
+    pos = np.asarray(positions, np.float32)
+    return SimpleNamespace(
+        positions=pos, radii=np.full(len(pos), radius, np.float32),
+        volumes=np.full(len(pos), 4.0 / 3.0 * np.pi * radius ** 3), bonds=np.zeros((0, 2), np.int32),
+        bond_area=np.zeros(0, np.float32), bond_centroid=np.zeros((0, 3), np.float32),
+        bond_polar_moment=np.zeros(0, np.float32))
+
+
 def pack_mesh(mesh: trimesh.Trimesh, spacing: float, seed: int = 0, jitter: float = 0.35,
               with_pieces: bool = True, cache_dir: str | None = None) -> Packing:
     """Fill `mesh` with elements on a jittered grid of step `spacing` (each point moved
