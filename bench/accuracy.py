@@ -362,8 +362,8 @@ def run_frames(world, frames: int, ball=None, positions: bool = False, outcome: 
 
 # ----------------------------------------------------------------------------- simulation sweeps
 def simulation_rows(scene):
-    from ti_sim.build import build_world, settle_in_place
-    built = build_world(scene)
+    from ti_sim.build import build_simulation, settle_in_place
+    built = build_simulation(scene)
     world, packing = built.world, built.packing
     anchored = scene.anchored(packing.positions)
     default_dt = world.dt_max

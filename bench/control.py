@@ -49,10 +49,10 @@ def run(args=None):
     arch = ensure_taichi()
     from scenes import get_scene
     from scenes.statue import SCENE, ball
-    from ti_sim.build import build_world
-    built = build_world(SCENE)
+    from ti_sim.build import build_simulation
+    built = build_simulation(SCENE)
     rows = [measure(built, ball(speed), mode) for mode in MODES for speed in SPEEDS]
-    wall = build_world(get_scene("wall"))
+    wall = build_simulation(get_scene("wall"))
     rows += [measure(wall, wall.scene.projectiles[0], mode) for mode in MODES + ("none",)]
     os.makedirs(RESULTS, exist_ok=True)
     out = {"suite": "control", "arch": arch, "machine": machine_name(),

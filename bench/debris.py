@@ -23,11 +23,11 @@ def run(args) -> int:
     import taichi as ti
     from scenes import get_scene
     from ti_sim import world as worldlib
-    from ti_sim.build import build_world
+    from ti_sim.build import build_simulation
     from ti_sim.config import CrushConfig
     import dataclasses
     scene = dataclasses.replace(get_scene("wall"), crush=CrushConfig(enabled=True, debris_capacity=max(SIZES)))
-    world = build_world(scene, with_pieces=False).world
+    world = build_simulation(scene, with_pieces=False).world
     pool = world.debris
     stage = world._stage_kernels[worldlib.STAGES.index("debris")]
     stage_dt = worldlib.DEBRIS_EVERY * world.dt_max

@@ -204,7 +204,7 @@ def worker_startup(arch: str, ti_cache: str) -> dict:
     arch = init_taichi(arch, offline_cache_file_path=ti_cache)
     phases["ti_init_s"] = time.perf_counter() - t
 
-    # time build_world's own steps by wrapping the module functions it calls
+    # time build_simulation's own steps by wrapping the module functions it calls
     def timed(name, fn):
         def wrapper(*a, **k):
             start = time.perf_counter()
@@ -218,8 +218,8 @@ def worker_startup(arch: str, ti_cache: str) -> dict:
             setattr(build, attr, timed(name, getattr(build, attr)))
     scene = get_scene("wall")
     t = time.perf_counter()
-    built = build.build_world(scene)
-    phases["build_world_s"] = time.perf_counter() - t
+    built = build.build_simulation(scene)
+    phases["build_simulation_s"] = time.perf_counter() - t
     world = built.world
     t = time.perf_counter()
     substeps = world.advance(1.0 / 30.0)
@@ -329,11 +329,11 @@ def measure_startup(arch: str) -> dict:
             continue
         figures = {}
         for key in ("process_wall_s", "to_first_frame_s", "import_s", "ti_init_s", "packing_s",
-                    "settle_s", "build_world_s", "first_frame_s", "second_frame_s"):
+                    "settle_s", "build_simulation_s", "first_frame_s", "second_frame_s"):
             values = [r[key] for r in results if key in r]
             if values:
                 figures[key] = spread(values)
-        precompute = [r.get("packing_s", 0.0) + (r["build_world_s"] - r.get("packing_s", 0.0)
+        precompute = [r.get("packing_s", 0.0) + (r["build_simulation_s"] - r.get("packing_s", 0.0)
                       - r.get("settle_s", 0.0)) for r in results]
         figures["precompute_s"] = spread(precompute)  # packing + World() (host work)
         compile_est = []

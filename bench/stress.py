@@ -333,10 +333,10 @@ def wall_world(size, crush=None, solver_changes=None):
     solver = replace(scene.solver, **(solver_changes or {}))
     crush = crush if crush is not None else scene.crush
     if size == "full":
-        from ti_sim.build import build_world
+        from ti_sim.build import build_simulation
         from scenes.wall import THICKNESS
         scene = dataclasses.replace(scene, solver=solver, crush=crush, projectiles=())
-        world = build_world(scene).world
+        world = build_simulation(scene).world
         return world, world.dust, get_scene("wall").projectiles[0].radius, THICKNESS / 2
     packing = box_packing((1.0, 1.0, 0.3), scene.spacing)
     world = World(packing, scene.material, solver, kinematic=scene.anchored(packing.positions),
@@ -592,8 +592,8 @@ def case_damped_material(size, zeta=0.3, frames=None):
     scene = get_scene("wall")
     material = dataclasses.replace(scene.material, bond_damping_ratio=zeta)
     if size == "full":
-        from ti_sim.build import build_world
-        world = build_world(dataclasses.replace(scene, material=material, projectiles=())).world
+        from ti_sim.build import build_simulation
+        world = build_simulation(dataclasses.replace(scene, material=material, projectiles=())).world
         dust = world.dust
     else:
         packing = box_packing((1.0, 1.0, 0.3), scene.spacing)

@@ -136,10 +136,10 @@ def statue_trials():
     import taichi as ti
 
     from scenes.statue import SCENE, ball
-    from ti_sim.build import build_world
+    from ti_sim.build import build_simulation
     from ti_sim.control import trial
     ti.init(arch=ti.cpu, random_seed=0, offline_cache=True, log_level=ti.WARN)
-    built = build_world(SCENE)
+    built = build_simulation(SCENE)
     runs = {}
     for mode, speed in (("hierarchy", WEAK), ("hierarchy", MEDIUM), ("hierarchy", STRONG),
                         ("flat", WEAK)):

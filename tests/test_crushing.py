@@ -65,15 +65,12 @@ def pillar_run():
     """The pillar scene run for 1 s without rendering: crushing, debris and their masses."""
     ti.init(arch=ti.cpu, random_seed=0, offline_cache=True, log_level=ti.WARN)
     from scenes import get_scene
-    from ti_sim.build import ProjectileSchedule, build_world
-    scene = get_scene("pillar")
-    built = build_world(scene, with_pieces=False)
-    world = built.world
-    schedule = ProjectileSchedule(scene.projectiles)
+    from ti_sim.build import build_simulation
+    sim = build_simulation(get_scene("pillar"), with_pieces=False)
+    world = sim.world
     records = []
     for _ in range(30):
-        schedule.due(world, world.time + 1 / 30)
-        world.advance(1 / 30)
+        sim.step_frame(1 / 30)
         records.append(world.stats())
     debris = {name: getattr(world.debris, name).to_numpy()[:records[-1].debris_alive]
               for name in ("x", "v", "state", "mass", "size")}
@@ -113,8 +110,8 @@ def world_dust_size():
 
 def test_scene_without_crushing_or_dust_allocates_neither(cpu):
     from scenes import get_scene
-    from ti_sim.build import build_world
-    world = build_world(get_scene("drop"), with_pieces=False).world
+    from ti_sim.build import build_simulation
+    world = build_simulation(get_scene("drop"), with_pieces=False).world
     assert not world.crushing and not hasattr(world, "debris"), "drop must not allocate a debris pool"
     assert world.dust is None and not world.has_dust, "drop must not allocate a dust grid or compile its stage"
     assert world.stats().debris_alive == 0
@@ -123,15 +120,14 @@ def test_scene_without_crushing_or_dust_allocates_neither(cpu):
 def test_full_debris_pool_sends_the_rest_to_dust_and_keeps_mass(cpu):
     import dataclasses
     from scenes import get_scene
-    from ti_sim.build import ProjectileSchedule, build_world
+    from ti_sim.build import build_simulation
     base = get_scene("pillar")
     scene = dataclasses.replace(base, crush=dataclasses.replace(base.crush, debris_capacity=500),
                                 dust=dataclasses.replace(base.dust, enabled=False))
-    world = build_world(scene, with_pieces=False).world
-    schedule = ProjectileSchedule(scene.projectiles)
+    sim = build_simulation(scene, with_pieces=False)
+    world = sim.world
     for _ in range(5):
-        schedule.due(world, world.time + 1 / 30)
-        world.advance(1 / 30)
+        sim.step_frame(1 / 30)
     s = world.stats()
     assert s.debris_alive == 500 and s.debris_overflow > 0, f"pool of 500 should overflow: {s}"
     mass = world.mass.to_numpy().astype(np.float64)[world.alive.to_numpy() == 1].sum()
@@ -146,11 +142,11 @@ def test_debris_never_sinks_and_sleepers_stay_put_over_1000_frames(cpu):
     import dataclasses
     from scenes import get_scene
     from ti_sim import world as worldlib
-    from ti_sim.build import build_world
+    from ti_sim.build import build_simulation
     from ti_sim.config import CrushConfig
     scene = dataclasses.replace(get_scene("wall"), crush=CrushConfig(enabled=True, debris_capacity=5000),
                                 dust=dataclasses.replace(get_scene("wall").dust, enabled=False))
-    world = build_world(scene, with_pieces=False).world
+    world = build_simulation(scene, with_pieces=False).world
     pool, n = world.debris, 5000
     rng = np.random.default_rng(1)
     x = rng.uniform((-2.5, 0.2, -1.0), (2.5, 3.0, 1.0), (n, 3)).astype(np.float32)

@@ -1,7 +1,7 @@
 """One scene being simulated and drawn: the frame loop that the window and the video share.
 
-A Shot owns the World, the fragment mesh, the rasterizer and the camera; `frame()` advances
-the simulation by one display frame and draws it, and `record()` returns the per-frame
+A Shot owns a Simulation, the fragment mesh, the rasterizer and the camera; `frame()` advances
+the simulation by one display frame (Simulation.step_frame) and draws it, and `record()` returns the per-frame
 figures of `render --stats` (keys and units as in CONTRACTS.md).
 """
 import dataclasses
@@ -10,8 +10,8 @@ import time
 import numpy as np
 import taichi as ti
 
-from ti_sim.build import ProjectileSchedule, build_world
 from ti_sim.config import Projectile
+from ti_sim.build import build_simulation
 
 from .camera import Camera
 from .fragments import FragmentMesh
@@ -42,8 +42,8 @@ class Shot:
     def __init__(self, scene, res=(640, 360), seed=0, fps=30, ssaa=1, volume_method="hull",
                  volume_samples=None, camera="home"):
         self.scene, self.res, self.seed, self.fps = scene, tuple(res), seed, fps
-        built = build_world(scene, seed=seed)
-        self.packing, self.world, self.control = built.packing, built.world, built.control
+        self.sim = build_simulation(scene, seed=seed)
+        self.packing, self.world, self.control = self.sim.packing, self.sim.world, self.sim.control
         self.fragments = FragmentMesh(self.packing, self.world,
                                       debris_triangles=DEBRIS_TRIANGLES if self.world.crushing else 0)
         self.raster = Rasterizer(self.res, max_vertices=self.fragments.capacity_vertices,
@@ -71,7 +71,6 @@ class Shot:
                                          config=dust_look(lit))
         self.volume_samples = volume_samples
         self._volumes = {}   # renderers built by set_volume, by method
-        self.schedule = ProjectileSchedule(scene.projectiles)
         self.frame_index = 0
         self.last_substeps = 0
         self.last_sim_dt = 0.0
@@ -106,33 +105,18 @@ class Shot:
                 v = np.asarray(p.velocity, np.float64)
                 v = v * (impact_speed / max(np.linalg.norm(v), 1e-9))
                 thrown.append(dataclasses.replace(p, velocity=tuple(map(float, v))))
-            self.schedule = ProjectileSchedule(thrown)
+            self.sim.set_projectiles(thrown)
 
     def reset(self):
-        self.world.reset()
-        if self.world.dust is not None:
-            self.world.dust.clear()
-        self.schedule.reset()
+        self.sim.reset()
         self.frame_index = 0
 
     def step(self, max_substeps=None):
         """Advance the simulation by one display frame (1 / fps seconds), or by at most
         max_substeps substeps of it (the window's budget: slow motion instead of a stall)."""
-        frame_dt = 1.0 / self.fps
-        start = time.perf_counter()
-        before = self.world.time
-        self.schedule.due(self.world, self.world.time + frame_dt)
-        self.last_substeps = self.world.advance(frame_dt, max_substeps=max_substeps)
-        ti.sync()
-        self.ms["sim"] = 1e3 * (time.perf_counter() - start)
-        dust = self.world.dust
-        if dust is not None and dust.has_dust():  # nothing is computed before the first dust
-            start = time.perf_counter()
-            dust.mark_solids(self.world)
-            dust.step(self.world.time - before)
-            ti.sync()
-            self.ms["dust"] = 1e3 * (time.perf_counter() - start)
-        self.last_sim_dt = self.world.time - before
+        done = self.sim.step_frame(1.0 / self.fps, max_substeps=max_substeps)
+        self.ms["sim"], self.ms["dust"] = done.ms_sim, done.ms_dust
+        self.last_substeps, self.last_sim_dt = done.substeps, done.sim_dt
         self.frame_index += 1
 
     def draw(self):

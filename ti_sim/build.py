@@ -1,27 +1,18 @@
-"""From a scene description to a running World: mesh, cached packing, anchors, fields."""
+"""From a scene description to a Simulation: mesh, cached packing, anchors, fields, settling."""
 import os
-from dataclasses import dataclass
 
 import numpy as np
 
 from .cache import cached
 from .config import ConfigError
-from .control import ControlPlan
 from .control import plan as plan_control
 from .packing import Packing, PackingError, pack_mesh
+from .simulation import Simulation
 from .world import World
 
 CACHE_DIR = os.environ.get("TI_DESTRUCTION_CACHE",
                            os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), ".cache"))
 """Where precomputed packings are kept, keyed by a hash of their inputs."""
-
-
-@dataclass
-class Built:
-    scene: object
-    packing: Packing
-    world: World
-    control: ControlPlan
 
 
 def build_packing(scene, seed: int = 0, with_pieces: bool = True, spacing: float | None = None,
@@ -35,9 +26,9 @@ def build_packing(scene, seed: int = 0, with_pieces: bool = True, spacing: float
         raise ConfigError(f"scene {scene.name!r}: {err}") from None
 
 
-def build_world(scene, seed: int = 0, with_pieces: bool = True, spacing: float | None = None,
-                material=None, solver=None) -> Built:
-    """Packing plus World for `scene`; projectiles are thrown later by the scheduler."""
+def build_simulation(scene, seed: int = 0, with_pieces: bool = True, spacing: float | None = None,
+                     material=None, solver=None) -> Simulation:
+    """Packing, World and projectile schedule for `scene`, settled under gravity."""
     mesh = scene.mesh()
     packing = build_packing(scene, seed, with_pieces, spacing, mesh=mesh)
     control = plan_control(scene.control, mesh, packing, spacing or scene.spacing)
@@ -48,7 +39,7 @@ def build_world(scene, seed: int = 0, with_pieces: bool = True, spacing: float |
                   crush=scene.crush, dust=dust, seed=seed)
     if scene.settle_time > 0.0:
         settle_in_place(world, packing, anchored, scene.settle_time)
-    return Built(scene=scene, packing=packing, world=world, control=control)
+    return Simulation(world, scene.projectiles, scene=scene, packing=packing, control=control, seed=seed)
 
 
 def dust_grid_for(config, packing):
@@ -75,20 +66,3 @@ def settle_in_place(world, packing, anchored, duration):
     state = cached(os.path.join(CACHE_DIR, "settle"), key,
                    lambda: world.settle(duration, damping_rate))
     world.set_initial(state["u"], state["q"])
-
-
-class ProjectileSchedule:
-    """Throws the scene's projectiles at the start of the frame in which their time falls."""
-
-    def __init__(self, projectiles):
-        self.pending = sorted(projectiles, key=lambda p: p.time)
-        self.next = 0
-
-    def reset(self):
-        self.next = 0
-
-    def due(self, world, frame_end: float):
-        while self.next < len(self.pending) and self.pending[self.next].time <= frame_end:
-            world.throw(self.pending[self.next])
-            self.next += 1
-

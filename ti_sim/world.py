@@ -404,15 +404,18 @@ class World:
         self.proj_active[slot] = 1
         self.proj_force[slot] = vec3(0.0)
 
-    def substeps_for(self, frame_dt: float) -> tuple[int, float]:
-        """(count, dt) of equal substeps covering frame_dt without exceeding dt_max."""
-        count = max(1, int(math.ceil(frame_dt / self.dt_max - 1e-9)))
+    def substeps_for(self, frame_dt: float, dt_max: float | None = None) -> tuple[int, float]:
+        """(count, dt) of equal substeps covering frame_dt without exceeding dt_max (default:
+        the solver's own step, self.dt_max)."""
+        count = max(1, int(math.ceil(frame_dt / (dt_max or self.dt_max) - 1e-9)))
         return count, frame_dt / count
 
-    def advance(self, duration: float, megakernel: bool = True, max_substeps: int | None = None):
-        """Advance by `duration` seconds in equal stable substeps (no host sync inside); with
-        max_substeps, stop after that many (less simulated time: slow motion)."""
-        count, dt = self.substeps_for(duration)
+    def advance(self, duration: float, megakernel: bool = True, max_substeps: int | None = None,
+                dt_max: float | None = None):
+        """Advance by `duration` seconds in equal substeps of at most dt_max (default: the
+        solver's stable step; no host sync inside); with max_substeps, stop after that many
+        (less simulated time: slow motion)."""
+        count, dt = self.substeps_for(duration, dt_max)
         if max_substeps is not None:
             count = max(1, min(count, int(max_substeps)))
         step = self.substep if megakernel else self.substep_separate
