@@ -118,7 +118,7 @@ def cmd_scenes(args):
 
 def render_video(scene, res, frames, fps, out, stats_path, seed, arch, look, export=None):
     from tqdm import tqdm
-    from ti_render.shot import Shot
+    from app.shot import Shot
     started = time.perf_counter()
     shot = Shot(scene, res=res, seed=seed, fps=fps, **look)
     writer = FrameWriter(out, fps)
@@ -239,7 +239,7 @@ def cmd_run(args):
     problem = None if args.headless else display_problem()
     arch = init_taichi(args.arch, args.seed)
     if problem is None:
-        from ti_render.window import WindowApp
+        from app.window import WindowApp
         try:
             app = WindowApp(scene, res=res, seed=args.seed, headless=args.headless,
                             look=look_options(args))

@@ -1,6 +1,6 @@
 """One `bench realtime` measurement, run as a script against a source tree (this one, or a
 baseline revision checked out elsewhere), so it imports only what every revision has:
-scenes.get_scene, ti_render.window.WindowApp and Shot.step.
+scenes.get_scene, app.window.WindowApp (ti_render.window before it moved) and Shot.step.
 
     python realtime_worker.py SCENE WIDTH HEIGHT ARCH WARMUP_S FRAMES OUT_JSON
 
@@ -24,7 +24,10 @@ def main(argv):
     import taichi as ti
     ti.init(arch=getattr(ti, arch), log_level=ti.ERROR, offline_cache=True, random_seed=0)
     from scenes import get_scene
-    from ti_render.window import WindowApp
+    try:
+        from app.window import WindowApp
+    except ImportError:  # a baseline revision from before the app package
+        from ti_render.window import WindowApp
 
     headless = not os.environ.get("DISPLAY")
     app = WindowApp(get_scene(scene_name), res=(width, height), headless=headless)

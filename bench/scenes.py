@@ -87,7 +87,7 @@ def worker(scene_name: str, out: str, profile: bool) -> int:
     import taichi as ti
     ti.init(arch=ti.cpu, kernel_profiler=profile, log_level=ti.ERROR, offline_cache=True, random_seed=0)
     from scenes import get_scene
-    from ti_render.shot import Shot
+    from app.shot import Shot
     scene = get_scene(scene_name)
     shot = Shot(scene, res=RES)
     w = shot.world

@@ -71,7 +71,7 @@ def synthetic_workloads(ti, grid):
 def wall_workload():
     """The wall scene's dust and opaque frame WALL_FRAME frames in, at both resolutions."""
     from scenes import get_scene
-    from ti_render.shot import Shot, dust_look
+    from app.shot import Shot, dust_look
     scene = get_scene("wall")
     frames, density = {}, None
     for res in RESOLUTIONS:   # the same seed and backend give the same run at either size

@@ -37,7 +37,7 @@ def exported(tmp_path_factory):
 
     from scenes import get_scene
     from ti_render.export import Exporter
-    from ti_render.shot import Shot
+    from app.shot import Shot
     ti.init(arch=ti.cpu, random_seed=0, offline_cache=True, log_level=ti.WARN)
     tmp_path = tmp_path_factory.mktemp("export")
     shot = Shot(get_scene("pillar"), res=(96, 64))

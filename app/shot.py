@@ -13,11 +13,11 @@ import taichi as ti
 from ti_sim.config import Projectile
 from ti_sim.build import build_simulation
 
-from .camera import Camera
-from .fragments import FragmentMesh
-from .raster import Rasterizer
-from .spotlight import Spotlight
-from .volume import VolumeConfig, VolumeRenderer
+from ti_render.camera import Camera
+from ti_render.fragments import FragmentMesh
+from ti_render.raster import Rasterizer
+from ti_render.spotlight import Spotlight
+from ti_render.volume import VolumeConfig, VolumeRenderer
 
 DUST_LOOK = VolumeConfig(extinction=0.5)
 """Scenes' dust: thinner than the volume renderer's test default, so the action shows."""

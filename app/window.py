@@ -18,9 +18,9 @@ import taichi as ti
 from scenes import SCENES
 from ti_sim.config import SimulationError
 
-from .output import FrameWriter
-from .overlay import Overlay
-from .shot import Shot
+from app.shot import Shot
+from ti_render.output import FrameWriter
+from ti_render.overlay import Overlay
 
 ORBIT_SPEED = 4.0  # radians per window width dragged
 ZOOM_STEP = 1.15
