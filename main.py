@@ -1,8 +1,9 @@
 """Command line of the destruction simulator: run (window), render (video), scenes, bench.
 
-This is the only module that calls ti.init. Bad input ends with one sentence on stderr and
-exit code 2, before any heavy work starts; a simulation that diverges (SimulationError) ends
-with one sentence and exit code 3, keeping the frames and --stats written up to it.
+Taichi starts (app.backend.init_taichi) once the input is checked. Bad input ends with one
+sentence on stderr and exit code 2, before any heavy work starts; a simulation that diverges
+(SimulationError) ends with one sentence and exit code 3, keeping the frames and --stats
+written up to it.
 """
 import argparse
 import dataclasses
@@ -13,12 +14,12 @@ import time
 
 os.environ.setdefault("TI_LOG_LEVEL", "error")  # before taichi is imported: no banner on stdout
 
+from app.backend import ARCHS, BackendError, init_taichi
 from bench import SUITES
 from scenes import DEFAULT_SCENE, SCENES, get_scene
 from ti_render.output import FrameWriter, OutputError, check_image_path, check_writable
 from ti_sim.config import CONTROL_MODES, ConfigError, SimulationError, replace
 
-ARCHS = ("cpu", "vulkan", "cuda", "gpu")
 CAMERA_PRESETS = ("home", "front", "back", "side", "top")
 FALLBACK_FRAMES = 90
 """Frames rendered to out/<scene>.mp4 when `run` finds no display (3 s at 30 fps)."""
@@ -72,28 +73,6 @@ def non_negative_int(text):
     if value < 0:
         raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text!r}")
     return value
-
-
-def init_taichi(arch: str, seed: int = 0) -> str:
-    """ti.init on the requested backend; `gpu` takes CUDA, then Vulkan, then says it uses the CPU."""
-    import taichi as ti
-    options = dict(random_seed=seed, offline_cache=True)
-    candidates = {"cpu": ["cpu"], "vulkan": ["vulkan"], "cuda": ["cuda"], "gpu": ["cuda", "vulkan"]}[arch]
-    for name in candidates:
-        if name == "cpu":
-            ti.init(arch=ti.cpu, **options)
-            return "cpu"
-        try:
-            ti.init(arch=getattr(ti, name), enable_fallback=False, **options)
-            return name
-        except Exception:  # taichi raises RuntimeError or its own types when a backend is absent
-            continue
-    if arch == "gpu":
-        note("no GPU backend (CUDA or Vulkan) is available here: running on the CPU.")
-        ti.init(arch=ti.cpu, **options)
-        return "cpu"
-    raise UsageError(f"the {arch} backend is not available on this machine; use --arch cpu, "
-                     "or --arch gpu to take the best backend present.")
 
 
 def scene_config(shot) -> dict:
@@ -156,7 +135,8 @@ def render_video(scene, res, frames, fps, out, stats_path, seed, arch, look, exp
 
 
 def write_stats(path, shot, arch, seed, started, records, **extra):
-    """The --stats JSON (CONTRACTS.md): run figures, resolved config, one record per frame."""
+    """The --stats JSON: scene, arch, seed, res, fps, wall_seconds, the resolved config
+    (scene_config), `extra` (the window's events), and frames: one Shot.record per frame."""
     doc = {"scene": shot.scene.name, "arch": arch, "seed": seed, "res": list(shot.res),
            "fps": shot.fps, "wall_seconds": round(time.perf_counter() - started, 3),
            "config": scene_config(shot), "frames": records, **extra}
@@ -343,7 +323,7 @@ def main(argv=None):
     args = build_parser().parse_args(argv)
     try:
         return COMMANDS[args.command](args)
-    except (UsageError, ConfigError, OutputError) as err:
+    except (UsageError, BackendError, ConfigError, OutputError) as err:
         fail(str(err))
     except SimulationError as err:
         print(f"error: {err}", file=sys.stderr)

@@ -2,7 +2,7 @@
 
 A Shot owns a Simulation, the fragment mesh, the rasterizer and the camera; `frame()` advances
 the simulation by one display frame (Simulation.step_frame) and draws it, and `record()` returns the per-frame
-figures of `render --stats` (keys and units as in CONTRACTS.md).
+figures of `render --stats`.
 """
 import dataclasses
 import time
@@ -14,6 +14,7 @@ from ti_sim.config import Projectile
 from ti_sim.build import build_simulation
 
 from ti_render.camera import Camera
+from ti_render.config import Lighting
 from ti_render.fragments import FragmentMesh
 from ti_render.raster import Rasterizer
 from ti_render.spotlight import Spotlight
@@ -23,11 +24,10 @@ DUST_LOOK = VolumeConfig(extinction=0.5)
 """Scenes' dust: thinner than the volume renderer's test default, so the action shows."""
 
 
-
 def dust_look(lighting):
     """DUST_LOOK under the scene's light: sun and ambient on the dust scale with the
     scene's sun and ambient relative to the default lighting."""
-    default = type(lighting)()
+    default = Lighting()
     return dataclasses.replace(
         DUST_LOOK, light_intensity=DUST_LOOK.light_intensity * lighting.sun_intensity / default.sun_intensity,
         ambient=DUST_LOOK.ambient * lighting.ambient / default.ambient)
@@ -51,14 +51,8 @@ class Shot:
                                  max_spheres=self.world.n_projectiles, ssaa=ssaa)
         self.raster.set_material_colors(surface=scene.surface_color, crack=scene.crack_color)
         self.lighting = lit = scene.lighting
-        self.raster.set_light(lit.sun_direction, lit.sun_intensity, lit.ambient)
-        self.raster.set_sky(lit.sky_zenith, lit.sky_horizon)
-        self.spotlight = None
-        if lit.spot is not None:
-            spot = lit.spot
-            self.spotlight = Spotlight(spot.position, np.subtract(spot.target, spot.position),
-                                       cone_deg=spot.cone_deg, softness_deg=spot.softness_deg,
-                                       intensity=spot.intensity, shadow_res=spot.shadow_res)
+        self.raster.set_lighting(lit)
+        self.spotlight = None if lit.spot is None else Spotlight.of(lit.spot)
         lo, hi = self.packing.positions.min(0), self.packing.positions.max(0)
         centre = 0.5 * (lo + hi)
         centre[1] = 0.5 * hi[1]
@@ -185,7 +179,17 @@ class Shot:
                 "dust_outflow": ledger["outflow"]}
 
     def record(self):
-        """This frame's figures for --stats (one read of the world's totals)."""
+        """This frame's figures for --stats (one read of the world's totals), SI units:
+        frame (index from 0), t (simulated s), substeps (this frame's), elements_alive,
+        elements_asleep, elements_crushed, bonds_intact, bonds_broken ({mode: count} of the
+        bonds broken so far), kinetic_energy, elastic_energy (J), grid_overflow (times an
+        element went without contacts because its neighbour-grid cell or contact list was
+        full), debris_alive, debris_overflow (debris the pool had no room for), mass_elements,
+        mass_debris, mass_dust (kg in live elements, in debris, turned into dust),
+        dust_residual (the air's max |divergence| after / before its last pressure
+        projection), dust_grid_mass, dust_injected, dust_dissipated, dust_outflow (kg, the
+        dust ledger: grid mass = injected - dissipated - outflow; absent without dust), and
+        ms ({stage: milliseconds} of this frame's sim, dust, raster, volume, composite)."""
         s = self.world.stats()
         return {"frame": self.frame_index - 1, "t": s.t, "substeps": self.last_substeps,
                 "elements_alive": s.elements_alive, "elements_asleep": s.elements_asleep,

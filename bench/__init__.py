@@ -27,12 +27,11 @@ def note(message: str) -> None:
 
 
 def ensure_taichi() -> str:
-    """Initialise Taichi on the CPU unless the caller (the CLI) already did; the arch name."""
-    import taichi as ti
-    from taichi.lang import impl
-    if impl.get_runtime().prog is None:
-        ti.init(arch=ti.cpu, log_level=ti.ERROR, offline_cache=True)
-    return str(impl.current_cfg().arch).split(".")[-1]
+    """Initialise Taichi on the CPU unless the caller (the CLI) already did; the arch name
+    as Taichi gives it (x64, cuda, ...)."""
+    from app.backend import init_taichi, running_arch
+    init_taichi("cpu", keep_running=True)
+    return running_arch()
 
 
 def machine_name() -> str:

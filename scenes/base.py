@@ -8,35 +8,9 @@ from typing import Callable
 import numpy as np
 import trimesh
 
-from ti_render.raster import SKY_HORIZON, SKY_ZENITH
+from ti_render.config import Lighting
 from ti_sim.config import (ControlConfig, CrushConfig, DustConfig, MaterialConfig, Projectile,
                            SolverConfig)
-
-
-@dataclass(frozen=True)
-class Spot:
-    """A spotlight: it shines from `position` towards `target` in a cone of half angle
-    cone_deg that fades to dark over softness_deg more; fragments, debris and balls cast
-    shadows from it onto each other, the ground and through the dust (light shafts)."""
-    position: tuple
-    target: tuple
-    cone_deg: float = 16.0
-    softness_deg: float = 3.0
-    intensity: float = 6.0
-    shadow_res: int = 1024
-
-
-@dataclass(frozen=True)
-class Lighting:
-    """The sun (a directional key light with its shadow map), ambient light, the sky's
-    colours (linear RGB), and an optional spotlight."""
-    sun_direction: tuple = (0.45, 0.85, 0.3)
-    """Points from the scene towards the sun."""
-    sun_intensity: float = 1.8
-    ambient: float = 0.55
-    sky_zenith: tuple = SKY_ZENITH
-    sky_horizon: tuple = SKY_HORIZON
-    spot: Spot | None = None
 
 
 @dataclass(frozen=True)

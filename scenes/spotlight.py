@@ -1,8 +1,9 @@
 """`spotlight`: a dark, hazy room; a spotlight shines down through the dust onto a column that a
-ball shatters in the beam (the seed's Figure 8: light shafts and the shadows of fragments)."""
+ball shatters in the beam: light shafts and the shadows of fragments."""
 import trimesh
 
-from scenes.base import Lighting, Scene, Spot
+from scenes.base import Scene
+from ti_render.config import Lighting, Spot
 from ti_sim.config import CrushConfig, DustConfig, MaterialConfig, Projectile
 
 DARK = (0.004, 0.004, 0.006)

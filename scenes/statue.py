@@ -1,6 +1,6 @@
 """`statue`: a figure with its arms held out, painted hard in the arms and head and brittle in
-the body, struck in the chest (the seed's Figures 2 and 6: with the hierarchy of strengths the
-statue keeps its head and arms; with the map applied flat they break off)."""
+the body, struck in the chest: with the hierarchy of strengths the statue keeps its head and
+arms; with the map applied flat they break off."""
 import functools
 import os
 

@@ -1,8 +1,8 @@
 """Voronoi pieces bound to their elements: per-frame vertex positions and crack visibility.
 
 Each piece vertex follows its element's pose; where cells meet, a vertex is averaged with
-the poses of the neighbouring elements whose bond still holds (the seed's per-vertex
-broken-spring lookup), so the intact object shows no seams and cracks open only at broken
+the poses of the neighbouring elements whose bond still holds (a per-vertex lookup of
+its broken springs), so the intact object shows no seams and cracks open only at broken
 bonds. Interior (crack) faces are drawn only once their bond has broken.
 """
 import numpy as np

@@ -7,6 +7,8 @@ import math
 import numpy as np
 import taichi as ti
 
+from .color import linear_to_srgb, srgb_to_linear_host
+from .config import AMBIENT, SKY_HORIZON, SKY_ZENITH, SUN_DIRECTION, SUN_INTENSITY
 from .shadowmap import bilinear_lit
 
 # Work is split into (triangle, screen tile) items and each item into one
@@ -46,15 +48,8 @@ HAZE_DENSITY = 0.003  # per metre; fades distant surfaces towards the horizon
 GROUND_FADE_START = 25.0
 GROUND_FADE_END = 120.0
 
-SKY_ZENITH = (0.30, 0.48, 0.78)   # linear RGB
-SKY_HORIZON = (0.70, 0.78, 0.88)
 AMBIENT_SKY = (0.60, 0.70, 0.85)  # hemispherical ambient, upper half
 AMBIENT_GROUND = (0.35, 0.32, 0.28)  # bounce light from below
-
-
-def _srgb_to_linear(c):
-    c = np.clip(np.asarray(c, dtype=np.float64), 0.0, 1.0)
-    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4).astype(np.float32)
 
 
 def _unit(v):
@@ -97,15 +92,6 @@ def _is_top_left(ax, ay, bx, by):
 @ti.func
 def _covers(e, top_left):
     return (e > 0.0) | ((e == 0.0) & top_left)
-
-
-@ti.func
-def _linear_to_srgb(c):
-    out = ti.Vector([0.0, 0.0, 0.0])
-    for k in ti.static(range(3)):
-        x = ti.min(ti.max(c[k], 0.0), 1.0)
-        out[k] = ti.select(x <= 0.0031308, 12.92 * x, 1.055 * ti.pow(x, 1.0 / 2.4) - 0.055)
-    return out
 
 
 @ti.data_oriented
@@ -182,9 +168,9 @@ class Rasterizer:
 
         self.set_material_colors()
         self.set_sky()
-        self._light_direction = _unit((0.45, 0.85, 0.3))
+        self._light_direction = _unit(SUN_DIRECTION)
         self._shadow_bound = (np.zeros(3), 10.0)
-        self.set_light((0.45, 0.85, 0.3), 1.8, 0.55)
+        self.set_light(SUN_DIRECTION, SUN_INTENSITY, AMBIENT)
         self.set_shadow_bounds((0.0, 0.0, 0.0), 10.0)
         self.set_shadow_softness(1.5)
 
@@ -193,11 +179,11 @@ class Rasterizer:
                             sphere=(0.75, 0.12, 0.10), ground_a=(0.62, 0.63, 0.64),
                             ground_b=(0.52, 0.53, 0.55)):
         """Colours in display (sRGB) space; stored linear for lighting."""
-        self._color_surface[None] = _srgb_to_linear(surface)
-        self._color_crack[None] = _srgb_to_linear(crack)
-        self._color_sphere[None] = _srgb_to_linear(sphere)
-        self._color_ground_a[None] = _srgb_to_linear(ground_a)
-        self._color_ground_b[None] = _srgb_to_linear(ground_b)
+        self._color_surface[None] = srgb_to_linear_host(surface)
+        self._color_crack[None] = srgb_to_linear_host(crack)
+        self._color_sphere[None] = srgb_to_linear_host(sphere)
+        self._color_ground_a[None] = srgb_to_linear_host(ground_a)
+        self._color_ground_b[None] = srgb_to_linear_host(ground_b)
 
     def set_sky(self, zenith=SKY_ZENITH, horizon=SKY_HORIZON):
         """Sky colours (linear RGB) at the zenith and the horizon; distant surfaces fade to
@@ -205,7 +191,12 @@ class Rasterizer:
         self._sky_zenith[None] = zenith
         self._sky_horizon[None] = horizon
 
-    def set_light(self, direction, intensity=1.8, ambient=0.55):
+    def set_lighting(self, lighting):
+        """The sun, ambient and sky of a config.Lighting (its spot is a Spotlight's)."""
+        self.set_light(lighting.sun_direction, lighting.sun_intensity, lighting.ambient)
+        self.set_sky(lighting.sky_zenith, lighting.sky_horizon)
+
+    def set_light(self, direction, intensity=SUN_INTENSITY, ambient=AMBIENT):
         """`direction` points from the scene towards the light (the sun)."""
         self._light_direction = _unit(direction)
         self._light_dir[None] = self._light_direction.astype(np.float32)
@@ -614,7 +605,7 @@ class Rasterizer:
             for a, b in ti.static(ti.ndrange(self.ssaa, self.ssaa)):
                 acc += self._radiance[x * self.ssaa + a, y * self.ssaa + b]
                 nearest = ti.min(nearest, self._sample_depth[x * self.ssaa + a, y * self.ssaa + b])
-            self.image[x, y] = _linear_to_srgb(acc / (self.ssaa * self.ssaa))
+            self.image[x, y] = linear_to_srgb(acc / (self.ssaa * self.ssaa))
             self.depth[x, y] = nearest
 
     # ------------------------------------------------------------------ driver

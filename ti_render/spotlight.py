@@ -1,4 +1,4 @@
-"""Spotlight with a perspective shadow map, for light shafts in the dust (seed section 4).
+"""Spotlight with a perspective shadow map, for light shafts in the dust and shadows on surfaces.
 
 The light sits at `position` and points along `direction`. Its shadow map is a perspective
 depth map (square, `shadow_res`^2 texels) whose half field of view is the outer cone angle
@@ -84,6 +84,13 @@ class Spotlight:
         self._params = ti.field(f32, 8)  # tan_half, cos_inner, cos_outer, I, bias, spread
         self.set(position, direction, cone_deg, softness_deg, intensity, depth_bias, pcf_spread)
         self._clear()
+
+    @classmethod
+    def of(cls, spot):
+        """The Spotlight a config.Spot describes."""
+        return cls(spot.position, np.subtract(spot.target, spot.position), cone_deg=spot.cone_deg,
+                   softness_deg=spot.softness_deg, intensity=spot.intensity,
+                   shadow_res=spot.shadow_res)
 
     # ------------------------------------------------------------------ host API
     def set(self, position=None, direction=None, cone_deg=None, softness_deg=None,

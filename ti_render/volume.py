@@ -1,4 +1,4 @@
-"""Dust volume renderer (DESIGN.md section 5 "Dust", seed section 4).
+"""Dust volume renderer: the DustGrid's density drawn over the opaque image, with light shafts.
 
 Composites the DustGrid's density over the rasterizer's image in place, using the
 rasterizer's depth buffer as the opaque depth.
@@ -23,7 +23,8 @@ aliasing where the dust meets geometry. Early ray termination when T < min_trans
 Slice baseline (method="slices"). `slices` view-aligned planes at fixed spacing across the
 grid's bounding box in view depth, each sampled per pixel at its depth and composited back
 to front with a hard depth test (a slice at or behind the opaque depth contributes nothing):
-the Cullip-Neumann method the seed improves on. Same lighting.
+the Cullip-Neumann method, kept as the reference the hull marcher is measured against.
+Same lighting.
 
 Lighting (both methods). Single scattering from a directional key light (`light_dir` points
 from the scene towards the light, as Rasterizer.set_light) with the dust's own shadowing:
@@ -45,6 +46,11 @@ import dataclasses
 
 import numpy as np
 import taichi as ti
+
+from ti_sim.grid_sample import trilinear
+
+from .color import linear_to_srgb, srgb_to_linear
+from .config import SUN_DIRECTION
 
 f32, i32 = ti.f32, ti.i32
 vec3 = ti.types.vector(3, f32)
@@ -82,24 +88,6 @@ class VolumeConfig:
     """Slices each cell marches towards the key light before it reads the transmittance
     swept there (bilinearly): 1 is fastest but blurs the dust's self-shadow most; each
     interpolation smooths it, so larger strides are sharper and cost proportionally more."""
-
-
-@ti.func
-def _srgb_to_linear(c):
-    out = vec3(0.0)
-    for k in ti.static(range(3)):
-        x = ti.min(ti.max(c[k], 0.0), 1.0)
-        out[k] = ti.select(x <= 0.04045, x / 12.92, ti.pow((x + 0.055) / 1.055, 2.4))
-    return out
-
-
-@ti.func
-def _linear_to_srgb(c):
-    out = vec3(0.0)
-    for k in ti.static(range(3)):
-        x = ti.min(ti.max(c[k], 0.0), 1.0)
-        out[k] = ti.select(x <= 0.0031308, 12.92 * x, 1.055 * ti.pow(x, 1.0 / 2.4) - 0.055)
-    return out
 
 
 @ti.func
@@ -193,18 +181,10 @@ class VolumeRenderer:
 
     @ti.func
     def _cell_lerp(self, field: ti.template(), p):
+        """Trilinear value at p of a field of cell-centre samples on the dust grid."""
         g = (p - self._lower()) * ti.static(1.0 / self.h) - 0.5
         size = ivec3(ti.static(self.dims[0]), ti.static(self.dims[1]), ti.static(self.dims[2]))
-        g = ti.math.clamp(g, 0.0, ti.cast(size - 1, f32))
-        base = ti.math.clamp(ti.cast(ti.floor(g), i32), 0, ti.max(size - 2, 0))
-        f = g - ti.cast(base, f32)
-        v = 0.0
-        for o in ti.static(ti.grouped(ti.ndrange(2, 2, 2))):
-            idx = ti.min(base + o, size - 1)
-            w = 1.0
-            for a in ti.static(range(3)):
-                w *= f[a] if o[a] == 1 else 1.0 - f[a]
-            v += w * field[idx]
+        v, lo, hi = trilinear(field, -1, g, size)
         return v
 
     @ti.func
@@ -359,8 +339,8 @@ class VolumeRenderer:
 
     @ti.func
     def _composite(self, image: ti.template(), px, py, T, L):
-        bg = _srgb_to_linear(image[px, py])
-        image[px, py] = _linear_to_srgb(bg * T + L)
+        bg = srgb_to_linear(image[px, py])
+        image[px, py] = linear_to_srgb(bg * T + L)
 
     @ti.kernel
     def _march_hull(self, image: ti.template(), depth: ti.template(), eye: vec3, fwd: vec3,
@@ -505,7 +485,7 @@ class VolumeRenderer:
     def grid_diagonal(self) -> float:
         return float(np.linalg.norm(np.subtract(self.upper, self.lower)))
 
-    def render(self, camera, raster, samples=None, light_dir=(0.45, 0.85, 0.3), jitter=False,
+    def render(self, camera, raster, samples=None, light_dir=SUN_DIRECTION, jitter=False,
                spotlight=None):
         """Composite the dust over raster.image in place (raster.depth = opaque view depth).
 

@@ -29,6 +29,7 @@ import numpy as np
 import taichi as ti
 
 from .config import DustConfig
+from .grid_sample import trilinear
 
 f32, i32 = ti.f32, ti.i32
 vec3 = ti.types.vector(3, f32)
@@ -139,38 +140,12 @@ class DustGrid:
         return ok
 
     @ti.func
-    def _interp(self, field: ti.template(), comp: ti.template(), c, size):
-        """Trilinear interpolation of `field` (component `comp`, -1 for a scalar field) at
-        continuous sample index c, clamped to the samples [0, size - 1] (zero-gradient);
-        returns (value, min, max) where min/max are over the 8 samples used (for clamping)."""
-        top = ti.cast(size - 1, f32)
-        c = ti.math.clamp(c, 0.0, top)
-        base = ti.math.clamp(ti.cast(ti.floor(c), i32), 0, size - 2)
-        frac = c - ti.cast(base, f32)
-        value = 0.0
-        lo = 3.0e38
-        hi = -3.0e38
-        for o in ti.static(ti.grouped(ti.ndrange(2, 2, 2))):
-            sample = 0.0
-            if ti.static(comp < 0):
-                sample = field[base + o]
-            else:
-                sample = field[base + o][comp]
-            w = 1.0
-            for a in ti.static(range(3)):
-                w *= frac[a] if o[a] == 1 else 1.0 - frac[a]
-            value += w * sample
-            lo = ti.min(lo, sample)
-            hi = ti.max(hi, sample)
-        return value, lo, hi
-
-    @ti.func
     def _sample_face(self, field: ti.template(), d: ti.template(), p):
         size = self._size()
         size[d] += 1
         c = self._grid_coord(p) - 0.5
         c[d] += 0.5
-        return self._interp(field, d, c, size)
+        return trilinear(field, d, c, size)
 
     @ti.func
     def _sample_velocity(self, field: ti.template(), p):
@@ -194,22 +169,13 @@ class DustGrid:
                 outside = outside or g[a] > ti.static(float(self.dims[a]))
         value, lo, hi = 0.0, 0.0, 0.0
         if not outside:
-            value, lo, hi = self._interp(field, -1, g - 0.5, self._size())
+            value, lo, hi = trilinear(field, -1, g - 0.5, self._size())
         return value, lo, hi
 
     @ti.func
     def _centre_velocity_at(self, p):
         """Cell-centred air velocity at p, trilinear, zero-gradient outside (m/s)."""
-        size = self._size()
-        c = ti.math.clamp(self._grid_coord(p) - 0.5, 0.0, ti.cast(size - 1, f32))
-        base = ti.math.clamp(ti.cast(ti.floor(c), i32), 0, size - 2)
-        frac = c - ti.cast(base, f32)
-        u = vec3(0.0)
-        for o in ti.static(ti.grouped(ti.ndrange(2, 2, 2))):
-            w = 1.0
-            for a in ti.static(range(3)):
-                w *= frac[a] if o[a] == 1 else 1.0 - frac[a]
-            u += w * self.velocity_centre[base + o]
+        u, lo, hi = trilinear(self.velocity_centre, -1, self._grid_coord(p) - 0.5, self._size())
         return u
 
     @ti.func
