@@ -44,7 +44,7 @@ class Shot:
         self.scene, self.res, self.seed, self.fps = scene, tuple(res), seed, fps
         self.sim = build_simulation(scene, seed=seed)
         self.packing, self.world, self.control = self.sim.packing, self.sim.world, self.sim.control
-        self.fragments = FragmentMesh(self.packing, self.world,
+        self.fragments = FragmentMesh(self.packing, self.world.model, self.world.state, self.sim.debris,
                                       debris_triangles=DEBRIS_TRIANGLES if self.world.crushing else 0)
         self.raster = Rasterizer(self.res, max_vertices=self.fragments.capacity_vertices,
                                  max_triangles=self.fragments.capacity_triangles,
@@ -135,9 +135,9 @@ class Shot:
         if self.spotlight is not None:
             self.spotlight.render_shadow(frag.vertices, frag.triangles, frag.triangle_material,
                                          frag.capacity_triangles)
-            self.spotlight.add_spheres(w.proj_x, w.proj_radius, w.n_projectiles)
+            self.spotlight.add_spheres(w.state.proj_x, w.state.proj_radius, w.n_projectiles)
         self.raster.render(self.camera, frag.vertices, frag.triangles, frag.triangle_material,
-                           frag.capacity_triangles, w.proj_x, w.proj_radius, w.n_projectiles,
+                           frag.capacity_triangles, w.state.proj_x, w.state.proj_radius, w.n_projectiles,
                            spotlight=self.spotlight)
         ti.sync()
         self.ms["raster"] = 1e3 * (time.perf_counter() - start)

@@ -64,7 +64,7 @@ class Rig:
         self.mesh = box_mesh()
         self.packing = pack_mesh(self.mesh, spacing=SPACING, with_pieces=True)
         self.world = World(self.packing, MaterialConfig(), SolverConfig(gravity=(0.0, 0.0, 0.0)))
-        self.fragments = FragmentMesh(self.packing, self.world)
+        self.fragments = FragmentMesh(self.packing, self.world.model, self.world.state)
         fm = self.fragments
         self.inputs = Inputs(max(fm.n_vertices, len(self.mesh.vertices)),
                              max(fm.n_triangles, len(self.mesh.faces)))

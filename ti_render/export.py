@@ -40,11 +40,11 @@ class Exporter:
         (every dust_every frames) the dust density; the rest positions are read once."""
         w = self.shot.world
         if not hasattr(self, "_rest"):
-            self._rest = w.rest_position.to_numpy()
+            self._rest = w.model.rest_position.to_numpy()
         self.frames["time"].append(w.time)
-        self.frames["position"].append((self._rest + w.u.to_numpy()).astype(np.float32))
-        self.frames["rotation"].append(w.q.to_numpy().astype(np.float32))
-        self.frames["alive"].append(w.alive.to_numpy().astype(np.int8))
+        self.frames["position"].append((self._rest + w.state.u.to_numpy()).astype(np.float32))
+        self.frames["rotation"].append(w.state.q.to_numpy().astype(np.float32))
+        self.frames["alive"].append(w.state.alive.to_numpy().astype(np.int8))
         pool = getattr(w, "debris", None) if w.crushing else None
         if pool is not None:
             n = min(int(pool.count[None]), pool.x.shape[0])
@@ -73,11 +73,11 @@ class Exporter:
         w, f = self.shot.world, self.frames
         log = w.break_log()
         out = {"time": np.asarray(f["time"], np.float32),
-               "element_rest": w.rest_position.to_numpy(),
+               "element_rest": w.model.rest_position.to_numpy(),
                "element_position": np.stack(f["position"]),
                "element_rotation": np.stack(f["rotation"]),
                "element_alive": np.stack(f["alive"]),
-               "bond_pair": w.bond_pair.to_numpy()[:w.n_bonds],
+               "bond_pair": w.model.bond_pair.to_numpy()[:w.n_bonds],
                "break_bond": log["bond"], "break_time": log["time"],
                "break_mode": np.asarray(log["mode"], dtype="U8"),
                "break_count": np.int64(log["count"]),   # more than logged when the log filled

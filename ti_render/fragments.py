@@ -33,14 +33,15 @@ def pair_bond_lookup(bonds: np.ndarray, n_elements: int):
 
 @ti.data_oriented
 class FragmentMesh:
-    """Render geometry of one World's object: rest vertices, bindings and triangles."""
+    """Render geometry of one object: rest vertices, bindings and triangles, posed from the
+    fields of a ti_sim Model (rest_position), State (u, q, alive, bond_state) and DebrisPool."""
 
-    def __init__(self, packing, world, debris_triangles: int = 0):
+    def __init__(self, packing, model, state, debris=None, debris_triangles: int = 0):
         """debris_triangles: room for debris pieces drawn each frame after the fragments
         (instances of their parent's piece, written per frame; 0 when nothing crushes)."""
         if packing.piece_vertices is None:
             raise ValueError("the packing was built without render pieces")
-        self.world = world
+        self.model, self.state, self.debris = model, state, debris
         verts = packing.piece_vertices.astype(np.float32)
         owner = packing.piece_vertex_element.astype(np.int32)
         tris = packing.piece_triangles.astype(np.int32)
@@ -87,12 +88,12 @@ class FragmentMesh:
     @ti.func
     def pose_of(self, e, p):
         """Where the rest point p is carried by element e's current pose."""
-        w = self.world
-        return w.position(e) + quat_rotate(w.q[e], p - w.rest_position[e])
+        rest = self.model.rest_position[e]
+        return rest + self.state.u[e] + quat_rotate(self.state.q[e], p - rest)
 
     @ti.kernel
     def update(self):
-        """Vertex positions and triangle materials for the current world state."""
+        """Vertex positions and triangle materials for the current state."""
         for v in range(self.n_vertices):
             p = self.rest_vertex[v]
             total = self.pose_of(self.vertex_element[v], p)
@@ -100,7 +101,7 @@ class FragmentMesh:
             for k in ti.static(range(self.welds)):
                 other, bond = self.weld_element[v][k], self.weld_bond[v][k]
                 if other >= 0 and bond >= 0:
-                    if self.world.bond_state[bond] == 0:
+                    if self.state.bond_state[bond] == 0:
                         total += self.pose_of(other, p)
                         count += 1.0
             self.vertices[v] = total / count
@@ -111,9 +112,9 @@ class FragmentMesh:
                 material = CRACK
             elif bond >= 0:
                 material = HIDDEN
-                if self.world.bond_state[bond] != 0:
+                if self.state.bond_state[bond] != 0:
                     material = CRACK
-            if not self.world.alive[self.vertex_element[self.triangles[t][0]]]:
+            if not self.state.alive[self.vertex_element[self.triangles[t][0]]]:
                 material = HIDDEN  # crushed: its mass is debris and dust now
             self.triangle_material[t] = material
 
@@ -122,7 +123,7 @@ class FragmentMesh:
         """Debris pieces as their parent's Voronoi piece scaled to the piece's size and turned
         by its orientation, written after the fragments. Rule: a piece whose projected size is
         under one pixel is skipped; pieces are taken in pool order until the room is used."""
-        pool = self.world.debris
+        pool = self.debris
         for t in range(self.n_triangles, self.capacity_triangles):
             self.triangle_material[t] = HIDDEN
         self.debris_drawn[None] = 0
@@ -137,7 +138,7 @@ class FragmentMesh:
             if pixels >= 1.0 and used + (last_t - first_t) <= self.debris_triangles:
                 scale = pool.size[k] / self.piece_size[e]
                 base_v = self.n_vertices + 3 * used
-                centre = self.world.rest_position[e]
+                centre = self.model.rest_position[e]
                 for t in range(first_t, last_t):
                     slot = self.n_triangles + used + (t - first_t)
                     for c in ti.static(range(3)):

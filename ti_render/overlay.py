@@ -80,14 +80,14 @@ class Overlay:
             self.brick_points[(I[0] * nb[1] + I[1]) * nb[2] + I[2]] = p
 
     @ti.kernel
-    def _update(self, world: ti.template(), kind: ti.i32):
+    def _update(self, model: ti.template(), state: ti.template(), kind: ti.i32):
         for i in self.element_points:
-            self.element_points[i] = world.rest_position[i] + world.u[i]
+            self.element_points[i] = model.rest_position[i] + state.u[i]
         for b in self.bond_points:
-            pair = world.bond_pair[b]
-            mid = 0.5 * (world.rest_position[pair[0]] + world.u[pair[0]]
-                         + world.rest_position[pair[1]] + world.u[pair[1]])
-            state = world.bond_state[b]
+            pair = model.bond_pair[b]
+            mid = 0.5 * (model.rest_position[pair[0]] + state.u[pair[0]]
+                         + model.rest_position[pair[1]] + state.u[pair[1]])
+            state = state.bond_state[b]
             if kind == 2:
                 self.bond_colours[b] = self.level_colours[b]
             else:
@@ -100,7 +100,7 @@ class Overlay:
         """Draw the current overlay over the canvas (nothing when off)."""
         if self.kind == 0:
             return
-        self._update(self.world, self.kind)
+        self._update(self.world.model, self.world.state, self.kind)
         eye, forward, _, up = camera.basis()
         gcam = ti.ui.Camera()
         gcam.position(*map(float, eye))

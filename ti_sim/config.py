@@ -73,10 +73,15 @@ class MaterialConfig:
 
     @property
     def contact_damping_ratio(self) -> float:
-        """Damping ratio zeta of the linear spring-dashpot contact that gives `restitution`:
-        e = exp(-pi zeta / sqrt(1 - zeta^2))  <=>  zeta = -ln e / sqrt(pi^2 + ln^2 e)."""
-        log_e = math.log(self.restitution)
-        return -log_e / math.sqrt(math.pi ** 2 + log_e ** 2)
+        """Damping ratio zeta of the contacts (see restitution_damping_ratio)."""
+        return restitution_damping_ratio(self.restitution)
+
+
+def restitution_damping_ratio(restitution: float) -> float:
+    """Damping ratio zeta of the linear spring-dashpot contact that gives `restitution`:
+    e = exp(-pi zeta / sqrt(1 - zeta^2))  <=>  zeta = -ln e / sqrt(pi^2 + ln^2 e)."""
+    log_e = math.log(restitution)
+    return -log_e / math.sqrt(math.pi ** 2 + log_e ** 2)
 
 
 @dataclass(frozen=True)

@@ -46,15 +46,6 @@ def top_size(energy, volume, m, x_min, gamma):
     return math.exp(0.5 * (lo + hi))
 
 
-def sample_piece_sizes(u, m, x_dust, x_max):
-    """Inverse CDF of the piece-count density n(x) ~ x^(m-4) on [x_dust, x_max]: pieces drawn
-    from it carry mass ~x^3, so their mass follows P(x) = (x / x_max)^m above x_dust."""
-    a = m - 3.0
-    if abs(a) < 1e-9:
-        return x_dust * (x_max / x_dust) ** u
-    return (x_dust ** a + u * (x_max ** a - x_dust ** a)) ** (1.0 / a)
-
-
 @ti.func
 def surface_per_volume_ti(x, m, x_min):
     s = ti.log(x / x_min) / x

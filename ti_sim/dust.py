@@ -256,11 +256,12 @@ class DustGrid:
 
     def mark_solids(self, world):
         """Mark cells whose centre lies inside an element's or an active projectile's sphere
-        as solid, with the mean velocity of the bodies covering it. `world` is a ti.template
-        argument: the same World object never recompiles. Crushed elements (world.alive == 0)
-        are skipped; bodies smaller than a cell that cover no cell centre do not block the air."""
+        as solid, with the mean velocity of the bodies covering it. The world's model and
+        state are ti.template arguments: the same World never recompiles. Crushed elements
+        (state.alive == 0) are skipped; bodies smaller than a cell that cover no cell centre
+        do not block the air."""
         self._clear_solids()
-        self._mark_solids(world)
+        self._mark_solids(world.model, world.state)
         self._average_solid_velocity()
 
     def step(self, dt: float):
@@ -332,16 +333,13 @@ class DustGrid:
                 ti.atomic_add(self.solid_velocity[c], v)
 
     @ti.kernel
-    def _mark_solids(self, world: ti.template()):
-        for i in range(world.n_elements):
-            covers = True
-            if ti.static(hasattr(world, "alive")):  # crushed elements no longer block the air
-                covers = world.alive[i] != 0
-            if covers:
-                self._cover_sphere(world.position(i), world.radius[i], world.v[i])
-        for p in range(world.n_projectiles):
-            if world.proj_active[p] != 0:
-                self._cover_sphere(world.proj_x[p], world.proj_radius[p], world.proj_v[p])
+    def _mark_solids(self, model: ti.template(), state: ti.template()):
+        for i in range(model.n_elements):
+            if state.alive[i] != 0:  # crushed elements no longer block the air
+                self._cover_sphere(model.rest_position[i] + state.u[i], model.radius[i], state.v[i])
+        for p in range(state.n_projectiles):
+            if state.proj_active[p] != 0:
+                self._cover_sphere(state.proj_x[p], state.proj_radius[p], state.proj_v[p])
 
     @ti.kernel
     def _average_solid_velocity(self):

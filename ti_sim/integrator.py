@@ -1,0 +1,477 @@
+"""The integrator: one substep as a list of stages, each a top-level (parallel) loop.
+
+`Integrator.stages` is the one list of them, in order; `substep` runs them all in one kernel
+launch (the megakernel) and `substep_separate` one launch each (a benchmark baseline). Forces
+are gathered per element (no float atomics), so the elements of a CPU run are bit-for-bit
+repeatable. Stages a scene does not need (sleeping, crushing, debris) are not compiled in.
+"""
+import taichi as ti
+
+from . import bonds as bondlib
+from . import crushing
+from . import debris as debrislib
+from .contacts import ContactLaw
+from .rigid import quat_from_rotvec, quat_mul, vec3
+
+MAX_PIECES_PER_ELEMENT = 4096
+"""Debris pieces one crushed element may spawn; the rest of its mass goes to dust."""
+
+WAKE_ACCELERATION = 0.1
+"""m/s^2: a sleeper wakes when the pull of its bonds changes by this much per unit mass. Above
+float32 noise of the bond forces (about 0.01 m/s^2 on the wall), and small: an element it
+leaves asleep would have moved under 0.5 mm in the default sleep_time."""
+
+
+@ti.data_oriented
+class Integrator:
+    """Symplectic Euler over the model's bonds and contacts, on `state`, with the neighbour
+    grid, the guards, and optionally a debris pool and a dust grid (its sources)."""
+
+    STAGES = ("decide", "grid_clear", "grid_insert", "grid_sort", "neighbor_lists", "sleep", "bonds",
+              "element_forces", "projectile_forces", "integrate", "crush", "debris")
+    """The stages of one substep, in order; each is `stage_<name>(dt, t, debris_dt)`."""
+
+    def __init__(self, model, state, grid, guards, crush=None, debris=None, dust=None, seed=0):
+        self.model, self.state, self.grid, self.guards = model, state, grid, guards
+        self.contacts = ContactLaw(model)
+        self.crush, self.debris, self.dust, self.seed = crush, debris, dust, seed
+        self.crushing, self.has_dust = crush is not None, dust is not None  # ti.static flags
+        self.sleeping = hasattr(state, "asleep")
+        self.stages = tuple(getattr(self, "stage_" + name) for name in self.STAGES)
+        self._separate = None
+
+    @ti.kernel
+    def substep(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
+        """One substep in one launch."""
+        for stage in ti.static(self.stages):
+            stage(dt, t, debris_dt)
+
+    def substep_separate(self, dt, t, debris_dt=0.0):
+        """The same stages as `substep`, one kernel launch each (benchmark baseline)."""
+        if self._separate is None:
+            def launch(stage):
+                @ti.kernel
+                def run(dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
+                    stage(dt, t, debris_dt)
+                return run
+            self._separate = [launch(stage) for stage in self.stages]
+        for run in self._separate:
+            run(dt, t, debris_dt)
+
+    # ------------------------------------------------------------------ helpers
+    @ti.func
+    def position(self, i):
+        return self.model.rest_position[i] + self.state.u[i]
+
+    @ti.func
+    def speed(self, i):
+        """Fastest surface speed of element i, m/s."""
+        s = self.state
+        return ti.max(s.v[i].norm(), s.w[i].norm() * self.model.radius[i])
+
+    @ti.func
+    def moving(self, j, threshold):
+        return self.state.alive[j] and not self.state.asleep[j] and self.speed(j) > threshold
+
+    @ti.func
+    def still(self, i):
+        """Asleep this substep (a crushed element is not: its bonds must see it go)."""
+        s = False
+        if ti.static(self.sleeping):
+            s = self.state.alive[i] and self.state.asleep_next[i]
+        return s
+
+    @ti.func
+    def bond_gather(self, i, force):
+        """`force` plus i's bond forces, the sum of its bond torques, and its share of their
+        strain energy (summed in bond order: the same run gives the same bits)."""
+        m, s = self.model, self.state
+        torque, stored = vec3(0.0), 0.0
+        for k in range(m.bond_offset[i], m.bond_offset[i + 1]):
+            b = m.bond_slot[k]
+            stored += 0.5 * s.bond_energy[b]
+            if m.bond_pair[b][0] == i:
+                force += s.bond_force[b]
+                torque += s.bond_torque_i[b]
+            else:
+                force -= s.bond_force[b]
+                torque += s.bond_torque_j[b]
+        return force, torque, stored
+
+    @ti.func
+    def bonded_intact(self, i, j):
+        m = self.model
+        found = False
+        for k in range(m.bond_offset[i], m.bond_offset[i + 1]):
+            b = m.bond_slot[k]
+            pair = m.bond_pair[b]
+            if (pair[0] == j or pair[1] == j) and self.state.bond_state[b] == bondlib.INTACT:
+                found = True
+        return found
+
+    @ti.func
+    def element_projectile_contact(self, i, p):
+        """Contact of element i with projectile p: (force on i, torque on i, energy)."""
+        m, s = self.model, self.state
+        force, torque, energy = vec3(0.0), vec3(0.0), 0.0
+        delta = s.proj_x[p] - self.position(i)
+        dist = delta.norm()
+        overlap = m.radius[i] + s.proj_radius[p] - dist
+        if overlap > 0.0 and dist > 1e-9:
+            force, torque, energy = self.contacts.spheres(
+                delta / dist, overlap, m.radius[i], s.proj_radius[p], 1.0 / m.mass[i], 1.0 / s.proj_mass[p],
+                s.v[i], s.proj_v[p], s.w[i], vec3(0.0))
+        return force, torque, energy
+
+    # ------------------------------------------------------------------ the stages
+    @ti.func
+    def stage_decide(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
+        for _ in range(1):
+            self.guards.freeze()
+            self.grid.decide()
+
+    @ti.func
+    def stage_grid_clear(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
+        self.grid.stage_clear()
+
+    @ti.func
+    def stage_grid_insert(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
+        self.grid.stage_insert()
+
+    @ti.func
+    def stage_grid_sort(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
+        self.grid.stage_sort()
+
+    @ti.func
+    def stage_neighbor_lists(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
+        self.grid.stage_lists()
+
+    @ti.func
+    def stage_sleep(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
+        # decides asleep_next from the state at the substep's start; nothing here writes what
+        # another element reads, so the outcome is independent of thread order
+        if ti.static(self.sleeping):
+            m, s, g = self.model, self.state, self.grid
+            for i in s.u:
+                threshold = m.sleep_speed[None]
+                asleep = 0
+                if s.alive[i] and m.kinematic[i]:
+                    asleep = 1 if self.speed(i) == 0.0 else 0  # anchored: still; driven: not
+                elif s.alive[i] and s.asleep[i]:
+                    asleep = 1
+                    for k in range(m.bond_offset[i], m.bond_offset[i + 1]):
+                        b = m.bond_slot[k]
+                        j = m.bond_pair[b][0] + m.bond_pair[b][1] - i
+                        if s.bond_state[b] == bondlib.INTACT and self.moving(j, threshold):
+                            asleep = 0
+                    xi, reach = self.position(i), m.radius[i] + g.skin
+                    for n in range(g.neighbor_count[i]):
+                        j = g.neighbors[i, n]
+                        if self.moving(j, threshold) and (self.position(j) - xi).norm() < reach + m.radius[j]:
+                            asleep = 0
+                    for p in range(s.n_projectiles):
+                        if s.proj_active[p] and (s.proj_x[p] - xi).norm() < reach + s.proj_radius[p]:
+                            asleep = 0
+                    if not asleep:
+                        s.calm_time[i] = 0.0
+                elif s.alive[i]:
+                    # slow for sleep_time: a steady acceleration above sleep_speed / sleep_time
+                    # would have carried it past sleep_speed within that time
+                    if self.speed(i) < threshold:
+                        s.calm_time[i] += dt
+                        if s.calm_time[i] >= ti.static(m.solver.sleep_time):
+                            asleep = 1
+                    else:
+                        s.calm_time[i] = 0.0
+                s.asleep_next[i] = asleep
+
+    @ti.func
+    def stage_bonds(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
+        m, s = self.model, self.state
+        for b in range(m.n_bonds):
+            i, j = m.bond_pair[b][0], m.bond_pair[b][1]
+            if self.still(i) and self.still(j):
+                continue  # both at rest: force, torques and energy stay as stored
+            force, torque_i, torque_j, energy = vec3(0.0), vec3(0.0), vec3(0.0), 0.0
+            if s.bond_state[b] == bondlib.INTACT:
+                force, torque_i, torque_j, energy, measures_sqr = bondlib.bond_response(
+                    s.u[i], s.u[j], m.rest_offset[b], s.q[i], s.q[j], s.v[i], s.v[j],
+                    s.w[i], s.w[j], m.attach_i[b], m.attach_j[b],
+                    m.rest_length[b], m.stiffness[b], m.damping[b])
+                limit = m.limit[b]
+                ratio = measures_sqr / (limit * limit)  # squared ratios: same order, same test
+                mode = 0
+                worst = 1.0
+                for k in ti.static(range(4)):
+                    if ratio[k] > worst:
+                        worst = ratio[k]
+                        mode = k + 1
+                if not m.breakable[None]:
+                    mode = 0
+                if not (s.alive[i] and s.alive[j]):
+                    mode = bondlib.CRUSH
+                if mode != 0:
+                    if ti.static(self.has_dust):
+                        if mode != bondlib.CRUSH:  # powder from the new crack faces
+                            self.dust.deposit(0.5 * (self.position(i) + self.position(j)),
+                                              self.dust.config.dust_per_joule * energy, 0.5 * (s.v[i] + s.v[j]))
+                    s.bond_state[b] = mode
+                    force, torque_i, torque_j, energy = vec3(0.0), vec3(0.0), vec3(0.0), 0.0
+                    ti.atomic_add(s.broken_count[mode], 1)
+                    slot = ti.atomic_add(s.log_count[None], 1)
+                    if slot < s.log_capacity:
+                        s.log_bond[slot] = b
+                        s.log_mode[slot] = mode
+                        s.log_time[slot] = t
+                        s.log_position[slot] = 0.5 * (self.position(i) + self.position(j))
+            s.bond_force[b] = force
+            s.bond_torque_i[b] = torque_i
+            s.bond_torque_j[b] = torque_j
+            s.bond_energy[b] = energy
+
+    @ti.func
+    def stage_element_forces(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
+        m, s, g = self.model, self.state, self.grid
+        for i in s.u:
+            if ti.static(self.sleeping):
+                if self.still(i) and not m.kinematic[i]:
+                    # a sleeper wakes at once when the pull of its bonds changes (a neighbour
+                    # awake and loading it, however slowly)
+                    f_b, t_b, _ = self.bond_gather(i, vec3(0.0))
+                    if not s.asleep[i]:  # fell asleep this substep
+                        s.sleep_force[i] = f_b
+                        s.sleep_torque[i] = t_b
+                    elif ti.max((f_b - s.sleep_force[i]).norm() * m.inv_mass[i],
+                                (t_b - s.sleep_torque[i]).norm() * m.inv_inertia[i] * m.radius[i]) \
+                            > WAKE_ACCELERATION:
+                        s.asleep_next[i] = 0
+                        s.calm_time[i] = 0.0
+            if self.still(i):
+                continue  # not integrated this substep; its bonds' stored energy is unchanged
+            xi, ri = self.position(i), m.radius[i]
+            force, torque, stored = self.bond_gather(i, m.mass[i] * m.gravity[None])
+            if ti.static(self.crushing):
+                if s.alive[i] and not m.kinematic[i] and stored > m.crush_threshold[i]:
+                    s.crush_pending[i] = 1
+                    s.crush_top_size[i] = crushing.top_size_ti(
+                        stored, m.volume[i], m.element_size[i], self.crush.distribution_modulus,
+                        self.crush.finest_size, self.crush.surface_energy)
+            energy = 0.0
+            for n in range(g.neighbor_count[i]):
+                j = g.neighbors[i, n]
+                delta = self.position(j) - xi
+                dist = delta.norm()
+                overlap = ri + m.radius[j] - dist
+                # nested tests: Taichi's `and` evaluates every operand, and the bond scan is dear
+                if overlap > 0.0 and dist > 1e-9 and s.alive[j]:
+                    if not self.bonded_intact(i, j):
+                        f, tq, e = self.contacts.spheres(delta / dist, overlap, ri, m.radius[j], 1.0 / m.mass[i],
+                                                         1.0 / m.mass[j], s.v[i], s.v[j], s.w[i], s.w[j])
+                        force += f
+                        torque += tq
+                        energy += 0.5 * e
+            f, tq, e = self.contacts.ground(xi, s.v[i], s.w[i], ri, 1.0 / m.mass[i])
+            force += f
+            torque += tq
+            energy += e
+            for p in range(s.n_projectiles):
+                if s.proj_active[p] and s.alive[i] and g.in_grid[i]:
+                    f, tq, e = self.element_projectile_contact(i, p)
+                    force += f
+                    torque += tq
+                    energy += e
+            s.force[i] = force
+            s.torque[i] = torque
+            # a kinematic element is held by the world: its ground overlap stores no energy
+            s.contact_energy[i] = energy if not m.kinematic[i] else 0.0
+
+    @ti.func
+    def _pushed_by(self, i, p, force):
+        if self.state.alive[i]:
+            f, _, _ = self.element_projectile_contact(i, p)
+            force -= f
+        return force
+
+    @ti.func
+    def stage_projectile_forces(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
+        s, g = self.state, self.grid
+        for p in s.proj_x:
+            force = vec3(0.0)
+            if s.proj_active[p]:
+                force = s.proj_mass[p] * self.model.gravity[None]
+                reach = s.proj_radius[p] + self.model.max_radius + 0.5 * g.skin
+                force = g.walk(s.proj_x[p], reach, self._pushed_by, p, force)
+                f, _, _ = self.contacts.ground(s.proj_x[p], s.proj_v[p], vec3(0.0), s.proj_radius[p],
+                                               1.0 / s.proj_mass[p])
+                force += f
+            s.proj_force[p] = force
+
+    @ti.func
+    def stage_integrate(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
+        # symplectic Euler: v(t+dt) from F(t), then x(t+dt) from v(t+dt); q by the exp map
+        m, s = self.model, self.state
+        for i in s.u:
+            v_old, w_old = s.v[i], s.w[i]
+            still = self.still(i) and not m.kinematic[i]
+            if not s.alive[i] or still:
+                v_old, w_old = vec3(0.0), vec3(0.0)
+            v_new, w_new = v_old, w_old
+            self.guards.check_element(i, v_old, w_old, t)
+            if not m.kinematic[i] and s.alive[i] and not still:
+                damp = 1.0 / (1.0 + m.global_damping[None] * dt)
+                v_new = (v_old + dt * m.inv_mass[i] * s.force[i]) * damp
+                w_new = (w_old + dt * m.inv_inertia[i] * s.torque[i]) * damp
+            # energies at time t use the average of the half-step velocities around t
+            v_mid, w_mid = 0.5 * (v_old + v_new), 0.5 * (w_old + w_new)
+            s.kinetic[i] = 0.5 * (m.mass[i] * v_mid.norm_sqr() + m.inertia[i] * w_mid.norm_sqr())
+            s.gravity_energy[i] = -m.mass[i] * m.gravity[None].dot(self.position(i)) * s.alive[i]
+            s.v[i] = v_new
+            s.w[i] = w_new
+            s.u[i] += dt * v_new
+            self.grid.note_drift(i)
+            if not still:
+                s.q[i] = quat_mul(quat_from_rotvec(w_new * dt), s.q[i]).normalized()
+            if ti.static(self.sleeping):
+                s.asleep[i] = s.asleep_next[i]
+        for p in s.proj_x:
+            if s.proj_active[p]:
+                v_old = s.proj_v[p]
+                v_new = v_old + dt * s.proj_force[p] / s.proj_mass[p]
+                s.proj_kinetic[p] = 0.5 * s.proj_mass[p] * (0.5 * (v_old + v_new)).norm_sqr()
+                s.proj_v[p] = v_new
+                s.proj_x[p] += dt * v_new
+
+    @ti.func
+    def stage_crush(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
+        if ti.static(self.crushing):
+            for i in self.state.u:
+                if self.state.crush_pending[i] and self.state.alive[i]:
+                    self.crush_element(i)
+
+    @ti.func
+    def crush_element(self, i):
+        """Turn element i into Gaudin-Schuhmann debris and dust; its mass is spent exactly:
+        the dust share M (x_dust / x_max)^m, then pieces drawn from the piece-count density
+        until the rest is used (the last piece takes what remains)."""
+        m_exp, x_dust = ti.static(self.crush.distribution_modulus, self.crush.dust_size)
+        m, s, seed = self.model, self.state, self.seed
+        total = m.mass[i]
+        size = m.element_size[i]
+        x_max = s.crush_top_size[i]
+        dust = total
+        if x_max > x_dust:
+            dust = total * ti.pow(x_dust / x_max, m_exp)
+        budget = total - dust
+        xi, vi, wi, qi, ri = self.position(i), s.v[i], s.w[i], s.q[i], m.radius[i]
+        k = 0
+        while budget > 0.0 and k < MAX_PIECES_PER_ELEMENT:
+            u = crushing.hash_uniform(i, k, seed)
+            x = crushing.piece_size_ti(u, m_exp, x_dust, x_max)
+            piece = total * (x / size) ** 3
+            if piece >= budget:  # the last piece: what remains, at its own size
+                piece = budget
+                x = size * ti.pow(budget / total, 1.0 / 3.0)
+            budget -= piece
+            if x < x_dust:
+                dust += piece
+            else:
+                offset = vec3(crushing.hash_uniform(i, k, seed + 1), crushing.hash_uniform(i, k, seed + 2),
+                              crushing.hash_uniform(i, k, seed + 3)) * 2.0 - 1.0
+                offset *= 0.7 * ri / ti.max(1.0, offset.norm())  # inside the element's sphere
+                spin = wi + 10.0 * (vec3(crushing.hash_uniform(i, k, seed + 4),
+                                         crushing.hash_uniform(i, k, seed + 5),
+                                         crushing.hash_uniform(i, k, seed + 6)) - 0.5)
+                if self.debris.add(xi + offset, vi + wi.cross(offset), qi, spin, x, piece, i) < 0:
+                    dust += piece  # pool full: merged into dust, counted as overflow
+            k += 1
+        dust += budget  # pieces beyond the per-element cap
+        ti.atomic_add(s.mass_to_dust[None], dust)
+        if ti.static(self.has_dust):
+            self.dust.deposit(xi, dust, vi)
+        s.alive[i] = 0
+        s.crush_pending[i] = 0
+        ti.atomic_add(s.crushed_count[None], 1)
+        self.grid.drift_exceeded[None] = 1  # drop it from the neighbour lists
+
+    @ti.func
+    def stage_debris(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
+        if ti.static(self.crushing):
+            for k in range(self.debris.live_count()):
+                if debris_dt > 0.0:
+                    self.step_debris(k, debris_dt)
+
+    @ti.func
+    def step_debris(self, k, dt):
+        d = self.debris
+        state = d.state[k]
+        awake = state == debrislib.AWAKE
+        if state == debrislib.ASLEEP:
+            if (k + d.steps[None]) % debrislib.WAKE_CHECK_EVERY == 0:  # nested: `and` evaluates both
+                if self.debris_against_bodies(k, False):
+                    awake = True
+                    d.state[k] = debrislib.AWAKE
+                    d.still[k] = 0
+        if awake:
+            air = vec3(0.0)
+            drag = 0.0
+            if ti.static(self.has_dust):
+                air = self.dust.velocity_at(d.x[k])
+                drag = self.crush.debris_drag
+            d.integrate(k, dt, self.model.gravity[None], air, drag)
+            self.debris_against_bodies(k, True)
+            if ti.static(self.model.solver.ground):  # last, so that a push out of a body never sinks it
+                if d.x[k][1] < 0.0:
+                    d.x[k][1] = 0.0
+                    d.bounce(k, vec3(0.0, 1.0, 0.0), vec3(0.0), self.model.material.restitution,
+                             self.model.friction[None])
+            d.settle_check(k, self.crush.sleep_speed)
+        if k == 0:
+            d.steps[None] += 1
+
+    @ti.func
+    def _debris_touch(self, j, k, touching):
+        return self._debris_in_element(j, k, touching, False)
+
+    @ti.func
+    def _debris_bounce(self, j, k, touching):
+        return self._debris_in_element(j, k, touching, True)
+
+    @ti.func
+    def _debris_in_element(self, j, k, touching, respond: ti.template()):
+        d, s = self.debris, self.state
+        if s.alive[j]:
+            centre = self.position(j)
+            delta = d.x[k] - centre
+            dist = delta.norm()
+            if dist < self.model.radius[j] and dist > 1e-9:
+                touching = True
+                if ti.static(respond):
+                    normal = delta / dist
+                    arm = normal * self.model.radius[j]
+                    d.x[k] = centre + arm
+                    d.bounce(k, normal, s.v[j] + s.w[j].cross(arm), self.model.material.restitution,
+                             self.model.friction[None])
+        return touching
+
+    @ti.func
+    def debris_against_bodies(self, k, respond: ti.template()):
+        """Whether debris point k is inside a live element or an active projectile; with
+        `respond`, also push it out to that body's surface and bounce it."""
+        d, s = self.debris, self.state
+        touching = False
+        for q in range(s.n_projectiles):
+            if s.proj_active[q]:
+                delta = d.x[k] - s.proj_x[q]
+                dist = delta.norm()
+                if dist < s.proj_radius[q] and dist > 1e-9:
+                    touching = True
+                    if ti.static(respond):
+                        normal = delta / dist
+                        d.x[k] = s.proj_x[q] + normal * s.proj_radius[q]
+                        d.bounce(k, normal, s.proj_v[q], self.model.material.restitution, self.model.friction[None])
+        reach = self.model.max_radius + 0.5 * self.grid.skin  # elements sit within skin / 2 of their cell
+        if ti.static(respond):
+            touching = self.grid.walk(d.x[k], reach, self._debris_bounce, k, touching)
+        else:
+            touching = self.grid.walk(d.x[k], reach, self._debris_touch, k, touching)
+        return touching

@@ -1,0 +1,144 @@
+"""The model: what a World knows of its object before it moves, uploaded once at build.
+
+Element rest frames and inertia, the bond network (CSR adjacency, rest geometry, stiffness,
+damping, break limits), the crush thresholds, the stable step bound, and the run-time
+parameters (0-D fields, so the window's sliders change them without a recompile). Nothing
+here is advanced by a substep; `set_strength_scale` and `set_parameters` are the only writers
+after build.
+
+Fields (N elements, B bonds; float32 unless said, SI units):
+
+| field | shape | meaning |
+|---|---|---|
+| rest_position | (N, 3) | element centre at rest, m |
+| radius | (N,) | element radius, m |
+| mass, inertia | (N,) | kg; kg m^2 (a solid sphere of the cell's volume) |
+| inv_mass, inv_inertia | (N,) | 0 for kinematic elements |
+| kinematic | (N,) i32 | 1: motion prescribed (anchored while its velocity is 0) |
+| bond_offset | (N+1,) i32 | element i's bonds are bond_slot[bond_offset[i]:bond_offset[i+1]] |
+| bond_slot | (2B,) i32 | bond indices, per element in index order |
+| bond_pair | (B, 2) i32 | the bond's elements (i, j) |
+| rest_offset | (B, 3) | x0_j - x0_i, m |
+| rest_length | (B,) | m |
+| attach_i, attach_j | (B, 3) | the bond's contact point from each centre in the rest frame, m |
+| stiffness, damping | (B, 4) | normal, shear, bending, twist: N/m, N/m, N m/rad, N m/rad; N s/m ... |
+| limit | (B, 4) | break limits: tensile strain, shear strain, bending and twist angle (rad) |
+| volume, element_size, crush_threshold | (N,) | crushing only: m^3, m, J |
+"""
+import numpy as np
+import taichi as ti
+
+from . import bonds as bondlib
+from . import crushing
+from .config import ConfigError, restitution_damping_ratio
+
+
+@ti.data_oriented
+class Model:
+    def __init__(self, packing, material, solver, kinematic=None, strength_scale=None, crush=None):
+        self.material, self.solver, self.crush = material, solver, crush
+        n = packing.positions.shape[0]
+        mass, inertia = bondlib.element_mass_properties(packing.volumes, material.density)
+        kin = np.zeros(n, bool) if kinematic is None else np.asarray(kinematic, bool)
+        consts = bondlib.bond_constants(packing, material, mass, inertia, strength_scale)
+        self.n_elements, self.n_bonds = n, len(consts["pair"])
+        self.total_mass = float(mass.sum())
+        self.max_radius = float(packing.radii.max())
+        self.min_radius = float(packing.radii.min())
+        self.mean_radius = float(packing.radii.mean())
+        self.omega_max, self.gamma_max = bondlib.stability_limits(packing, consts, mass, inertia, material,
+                                                                  ground=solver.ground)
+        self.dt_limit = float(bondlib.stable_step(self.omega_max, self.gamma_max))
+        """The stable step bound of this material and packing, s."""
+        if solver.dt is not None and solver.dt > self.dt_limit:
+            raise ConfigError(f"solver.dt = {solver.dt:.3g} s is above the stable limit "
+                              f"{self.dt_limit:.3g} s of this material and packing; use at most "
+                              f"{self.dt_limit:.3g} s or leave dt unset to sub-step automatically.")
+        self.dt_max = solver.dt if solver.dt is not None else solver.dt_safety * self.dt_limit
+        """The solver's substep, s: solver.dt, or dt_safety times the bound."""
+        self._allocate(n, max(self.n_bonds, 1))
+        self._upload(packing, mass, inertia, kin, consts)
+        if crush is not None:
+            self.volume.from_numpy(packing.volumes.astype(np.float32))
+            self.element_size.from_numpy(np.cbrt(packing.volumes).astype(np.float32))
+            self.crush_threshold.from_numpy(crushing.crush_energy(
+                packing.volumes, crush.distribution_modulus, crush.finest_size, crush.surface_energy
+            ).astype(np.float32))
+        self.set_parameters()
+
+    def _allocate(self, n, nb):
+        f32, i32 = ti.f32, ti.i32
+        self.rest_position = ti.Vector.field(3, f32, n)
+        self.radius = ti.field(f32, n)
+        self.mass = ti.field(f32, n)
+        self.inv_mass = ti.field(f32, n)
+        self.inv_inertia = ti.field(f32, n)
+        self.inertia = ti.field(f32, n)
+        self.kinematic = ti.field(i32, n)
+        self.bond_offset = ti.field(i32, n + 1)
+        self.bond_slot = ti.field(i32, 2 * nb)
+        self.bond_pair = ti.Vector.field(2, i32, nb)
+        self.rest_offset = ti.Vector.field(3, f32, nb)
+        self.rest_length = ti.field(f32, nb)
+        self.attach_i = ti.Vector.field(3, f32, nb)
+        self.attach_j = ti.Vector.field(3, f32, nb)
+        self.stiffness = ti.Vector.field(4, f32, nb)
+        self.damping = ti.Vector.field(4, f32, nb)
+        self.limit = ti.Vector.field(4, f32, nb)
+        if self.crush is not None:
+            self.volume = ti.field(f32, n)
+            self.element_size = ti.field(f32, n)
+            self.crush_threshold = ti.field(f32, n)
+        # run-time parameters (0-D, so sliders never recompile)
+        self.gravity = ti.Vector.field(3, f32, ())
+        self.youngs_modulus = ti.field(f32, ())
+        self.contact_zeta = ti.field(f32, ())
+        self.friction = ti.field(f32, ())
+        self.global_damping = ti.field(f32, ())
+        self.sleep_speed = ti.field(f32, ())
+        self.breakable = ti.field(ti.i32, ())  # 0 while settling: bonds hold at any strain
+
+    def _upload(self, packing, mass, inertia, kin, consts):
+        n = self.n_elements
+        self.rest_position.from_numpy(packing.positions.astype(np.float32))
+        self.radius.from_numpy(packing.radii.astype(np.float32))
+        self.mass.from_numpy(mass.astype(np.float32))
+        self.inertia.from_numpy(inertia.astype(np.float32))
+        self.inv_mass.from_numpy(np.where(kin, 0.0, 1.0 / mass).astype(np.float32))
+        self.inv_inertia.from_numpy(np.where(kin, 0.0, 1.0 / inertia).astype(np.float32))
+        self.kinematic.from_numpy(kin.astype(np.int32))
+        if self.n_bonds:
+            pair = consts["pair"]
+            ends = np.concatenate([pair[:, 0], pair[:, 1]])
+            ids = np.concatenate([np.arange(self.n_bonds)] * 2)
+            order = np.lexsort((ids, ends))  # per element, bonds in index order: deterministic sums
+            offset = np.zeros(n + 1, np.int32)
+            np.cumsum(np.bincount(ends, minlength=n), out=offset[1:])
+            self.bond_offset.from_numpy(offset)
+            self.bond_slot.from_numpy(ids[order].astype(np.int32))
+            self.bond_pair.from_numpy(pair)
+            self.rest_offset.from_numpy((packing.positions[pair[:, 1]].astype(np.float64)
+                                         - packing.positions[pair[:, 0]]).astype(np.float32))
+            for name in ("rest_length", "attach_i", "attach_j", "stiffness", "damping", "limit"):
+                getattr(self, name).from_numpy(consts[name])
+        else:
+            self.bond_offset.from_numpy(np.zeros(n + 1, np.int32))
+
+    def set_parameters(self, gravity=None, youngs_modulus=None, restitution=None, friction=None,
+                       global_damping=None):
+        """Run-time knobs; each left None returns to its config value. Contact stiffness
+        follows E; bonds keep their own."""
+        m, s = self.material, self.solver
+        self.gravity[None] = gravity if gravity is not None else s.gravity
+        self.youngs_modulus[None] = youngs_modulus if youngs_modulus is not None else m.youngs_modulus
+        self.contact_zeta[None] = restitution_damping_ratio(restitution if restitution is not None
+                                                            else m.restitution)
+        self.friction[None] = friction if friction is not None else m.friction
+        self.global_damping[None] = global_damping if global_damping is not None else s.global_damping
+        self.sleep_speed[None] = s.sleep_speed
+        self.breakable[None] = 1
+
+    def set_strength_scale(self, scale):
+        """New per-bond multipliers p of the break limits, (B,) or None for p = 1; no recompile."""
+        scale = np.ones(self.n_bonds) if scale is None else scale
+        self.limit.from_numpy(bondlib.break_limits(self.material, scale))

@@ -1,0 +1,142 @@
+"""The state: everything a substep advances, with `snapshot()` and `restore()`.
+
+Fields (N elements, B bonds, P projectile slots; float32 unless said, SI units):
+
+| field | shape | meaning |
+|---|---|---|
+| u | (N, 3) | displacement from the rest position, m (position = model.rest_position + u; kept apart so that small motions far from the origin keep float32 precision) |
+| v, w | (N, 3) | velocity m/s, angular velocity rad/s |
+| q | (N, 4) | orientation quaternion (w, x, y, z), rest frame to world |
+| force, torque | (N, 3) | gathered this substep, N and N m |
+| alive | (N,) i32 | 0 once crushed: no contacts, not drawn |
+| asleep, asleep_next, calm_time, sleep_force, sleep_torque | (N,) | sleeping only: integrated flag, flag decided this substep, s below the sleep speed, bond pull when it fell asleep |
+| crush_pending, crush_top_size | (N,) | crushing only: due this substep; x_max of its product, m |
+| kinetic, gravity_energy, contact_energy | (N,) | J, at the substep's start |
+| bond_state | (B,) i32 | 0 intact, else the break mode (1 tension, 2 shear, 3 bending, 4 twist, 5 crush) |
+| bond_force, bond_torque_i, bond_torque_j | (B, 3) | on element i (j gets -force), N and N m |
+| bond_energy | (B,) | J |
+| proj_x, proj_v | (P, 3) | projectile centre m, velocity m/s |
+| proj_radius, proj_mass, proj_active | (P,) | m, kg, i32 (inactive slots have radius 0) |
+| broken_count | (6,) i32 | breaks by mode |
+| log_* | (capacity,) | the break log: bond, mode, time s, position m; log_count breaks so far |
+
+Host-side clocks `time` (s) and `projectiles_used` travel with the snapshot.
+"""
+import taichi as ti
+from taichi.lang.field import Field
+
+from . import bonds as bondlib
+
+
+@ti.data_oriented
+class State:
+    def __init__(self, n, n_bonds, solver, sleeping: bool, crushing: bool):
+        f32, i32 = ti.f32, ti.i32
+        nb = max(n_bonds, 1)
+        self.u = ti.Vector.field(3, f32, n)
+        self.v = ti.Vector.field(3, f32, n)
+        self.q = ti.Vector.field(4, f32, n)
+        self.w = ti.Vector.field(3, f32, n)
+        self.force = ti.Vector.field(3, f32, n)
+        self.torque = ti.Vector.field(3, f32, n)
+        self.alive = ti.field(i32, n)
+        if sleeping:
+            # `asleep` as integrated last substep, `asleep_next` decided this substep (double-
+            # buffered, so the wake test reads every neighbour's state of one instant)
+            self.asleep = ti.field(i32, n)
+            self.asleep_next = ti.field(i32, n)
+            self.calm_time = ti.field(f32, n)
+            self.sleep_force = ti.Vector.field(3, f32, n)
+            self.sleep_torque = ti.Vector.field(3, f32, n)
+        if crushing:
+            self.crush_pending = ti.field(i32, n)
+            self.crush_top_size = ti.field(f32, n)
+            self.crushed_count = ti.field(i32, ())
+            self.mass_to_dust = ti.field(f32, ())  # kg from crushed elements and overflow
+        self.kinetic = ti.field(f32, n)
+        self.gravity_energy = ti.field(f32, n)  # -m g.x
+        self.contact_energy = ti.field(f32, n)  # this element's share
+        self.bond_state = ti.field(i32, nb)
+        self.bond_force = ti.Vector.field(3, f32, nb)
+        self.bond_torque_i = ti.Vector.field(3, f32, nb)
+        self.bond_torque_j = ti.Vector.field(3, f32, nb)
+        self.bond_energy = ti.field(f32, nb)
+        p = solver.max_projectiles
+        self.n_projectiles = p
+        self.proj_x = ti.Vector.field(3, f32, p)
+        self.proj_v = ti.Vector.field(3, f32, p)
+        self.proj_radius = ti.field(f32, p)
+        self.proj_mass = ti.field(f32, p)
+        self.proj_active = ti.field(i32, p)
+        self.proj_force = ti.Vector.field(3, f32, p)
+        self.proj_kinetic = ti.field(f32, p)
+        self.broken_count = ti.field(i32, len(bondlib.MODES) + 1)
+        cap = solver.break_log_capacity
+        self.log_capacity = cap
+        self.log_count = ti.field(i32, ())
+        self.log_bond = ti.field(i32, cap)
+        self.log_mode = ti.field(i32, cap)
+        self.log_time = ti.field(f32, cap)
+        self.log_position = ti.Vector.field(3, f32, cap)
+        self.time = 0.0
+        self.projectiles_used = 0
+
+    def fields(self) -> dict:
+        """Every field of the state, by name."""
+        return {name: value for name, value in vars(self).items() if isinstance(value, Field)}
+
+    def snapshot(self) -> dict:
+        """A copy of the whole state on the host (numpy arrays and the clocks)."""
+        out = {name: f.to_numpy() for name, f in self.fields().items()}
+        out["time"], out["projectiles_used"] = self.time, self.projectiles_used
+        return out
+
+    def restore(self, snapshot: dict):
+        """Back to a `snapshot()` of this state, bit for bit."""
+        for name, f in self.fields().items():
+            f.from_numpy(snapshot[name])
+        self.time, self.projectiles_used = snapshot["time"], snapshot["projectiles_used"]
+
+    @ti.kernel
+    def clear(self):
+        """All bonds intact, no projectiles, no energies, counters and the log at zero."""
+        for b in self.bond_state:
+            self.bond_state[b] = bondlib.INTACT
+            self.bond_energy[b] = 0.0
+        for p in self.proj_active:
+            self.proj_active[p] = 0
+            self.proj_radius[p] = 0.0  # inactive balls are not drawn
+            self.proj_kinetic[p] = 0.0
+        for i in self.kinetic:
+            if ti.static(hasattr(self, "asleep")):
+                self.asleep[i] = 0
+                self.asleep_next[i] = 0
+                self.calm_time[i] = 0.0
+            self.kinetic[i] = 0.0
+            self.contact_energy[i] = 0.0
+            self.gravity_energy[i] = 0.0
+        for k in self.broken_count:
+            self.broken_count[k] = 0
+        self.log_count[None] = 0
+        if ti.static(hasattr(self, "crush_pending")):
+            for i in self.crush_pending:
+                self.crush_pending[i] = 0
+            self.crushed_count[None] = 0
+            self.mass_to_dust[None] = 0.0
+
+    @ti.kernel
+    def spawn(self, slot: ti.i32, position: ti.math.vec3, velocity: ti.math.vec3, radius: ti.f32,
+              mass: ti.f32):
+        self.proj_x[slot] = position
+        self.proj_v[slot] = velocity
+        self.proj_radius[slot] = radius
+        self.proj_mass[slot] = mass
+        self.proj_active[slot] = 1
+        self.proj_force[slot] = ti.math.vec3(0.0)
+
+    def arrays(self, rest_position) -> dict:
+        """Element and projectile state as numpy arrays, positions absolute (one sync)."""
+        return {"x": rest_position + self.u.to_numpy(), "v": self.v.to_numpy(), "q": self.q.to_numpy(),
+                "w": self.w.to_numpy(), "bond_state": self.bond_state.to_numpy(),
+                "proj_x": self.proj_x.to_numpy(), "proj_v": self.proj_v.to_numpy(),
+                "proj_active": self.proj_active.to_numpy()}
