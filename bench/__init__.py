@@ -1,8 +1,9 @@
 """Benchmarks of the destruction simulator: `python main.py bench NAME`.
 
-Each suite prints a table and writes `bench/results/NAME.json` (and `NAME.png`) in the
-format of shared/CONTRACTS.md. Suites run their measurements in fresh subprocesses, so
-this module imports nothing heavy.
+Each suite (bench/NAME.py, imported only when it runs) prints a table and writes
+`bench/results/NAME.json` (and `NAME.png`) in the format that bench/report.py describes.
+Suites that need a clean process per measurement run it through bench/worker.py. This
+module imports nothing heavy.
 """
 
 import os

@@ -9,15 +9,12 @@ The `wall` scene's map (a hard disc beside where its ball strikes) is run once p
 Results: bench/results/control.json and control.png.
 """
 import dataclasses
-import datetime
-import json
 import os
-import sys
 import time
 
 from bench import ensure_taichi, machine_name, note
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-RESULTS = os.path.join(ROOT, "bench", "results")
+from bench.report import RESULTS, now, pyplot, save_figure, write_results
+
 SPEEDS = (4.0, 8.0, 16.0, 24.0)
 MODES = ("hierarchy", "flat")
 DURATION = 0.4
@@ -54,13 +51,10 @@ def run(args=None):
     rows = [measure(built, ball(speed), mode) for mode in MODES for speed in SPEEDS]
     wall = build_simulation(get_scene("wall"))
     rows += [measure(wall, wall.scene.projectiles[0], mode) for mode in MODES + ("none",)]
-    os.makedirs(RESULTS, exist_ok=True)
-    out = {"suite": "control", "arch": arch, "machine": machine_name(),
-           "when": datetime.datetime.now().isoformat(timespec="seconds"), "scene": SCENE.name,
+    out = {"suite": "control", "arch": arch, "machine": machine_name(), "when": now(), "scene": SCENE.name,
            "elements": built.world.n_elements, "bonds": built.world.n_bonds,
            "control_config": dataclasses.asdict(SCENE.control), "rows": rows}
-    with open(os.path.join(RESULTS, "control.json"), "w") as f:
-        json.dump(out, f, indent=1)
+    write_results("control", out)
     _plot(rows)
     print(f"{'scene':6s} {'control':9s} {'speed':>6s} {'fragments':>9s} {'d50':>6s} {'hard broken':>11s} "
           f"{'in one piece':>12s} {'attached':>8s}  largest fragments")
@@ -73,9 +67,7 @@ def run(args=None):
 
 
 def _plot(rows):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     fig, axes = plt.subplots(1, 3, figsize=(13, 4))
     for mode, marker in zip(MODES, "os"):
         sel = [r for r in rows if r["control"] == mode and r["scene"] == "statue"]
@@ -89,11 +81,8 @@ def _plot(rows):
         ax.set_title(title, fontsize=9)
         ax.legend()
     axes[1].set_yscale("log")
-    fig.tight_layout()
-    fig.savefig(os.path.join(RESULTS, "control.png"), dpi=90)
-    plt.close(fig)
+    save_figure(fig, os.path.join(RESULTS, "control.png"), dpi=90)
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, ROOT)
     run()

@@ -4,16 +4,13 @@ A wall packing with crushing on; the pool is filled with N pieces flying above t
 (awake) or resting on the ground (asleep), and the debris stage alone is timed, interleaved
 with an empty-pool run of the same stage so the fixed launch cost is measured beside it.
 """
-import datetime
-import json
-import os
 import statistics
 import time
 
 import numpy as np
 
 from bench import machine_name, note
-from bench.sim import RESULTS
+from bench.report import now, write_results
 
 SIZES = (10_000, 50_000, 200_000)
 STEPS = 20
@@ -69,10 +66,7 @@ def run(args) -> int:
             note(f"bench debris: {size:>7} {state:>6}: {ms:.3f} ms per debris step "
                  f"[{min(times):.3f}, {max(times):.3f}], {ms * 1e4 / size:.3f} ms per 10k pieces")
     doc = {"suite": "debris", "machine": machine_name(), "arch": "cpu",
-           "when": datetime.datetime.now(datetime.timezone.utc).astimezone().isoformat(timespec="seconds"),
+           "when": now(),
            "steps_per_frame_note": f"one debris step every {worldlib.DEBRIS_EVERY} substeps", "rows": rows}
-    os.makedirs(RESULTS, exist_ok=True)
-    with open(os.path.join(RESULTS, "debris.json"), "w") as f:
-        json.dump(doc, f, indent=1)
-    note(f"bench debris: wrote {os.path.join(RESULTS, 'debris.json')}")
+    note(f"bench debris: wrote {write_results('debris', doc)}")
     return 0

@@ -1,7 +1,7 @@
 """`python main.py bench dust`: cost of one dust frame (DustGrid.step) against resolution for
 each pressure solver at the default iteration count, and the projection residual against the
 iteration count at 64^3 (time against error). Results: bench/results/dust.json
-(shared/CONTRACTS.md: rows with knob, value, ms, error, error_measure) and dust.png.
+(the format of bench/report.py: rows with knob, value, ms, error, error_measure) and dust.png.
 
 Frame workload: a 4 m cube over the ground (open sides and top), a 1 kg/frame dust source at
 0.5 m moving at (2, 1, 0) m/s, default DustConfig otherwise; the first frames (compilation)
@@ -9,8 +9,6 @@ are not timed. Residual workloads, each from phi = 0: a seeded unit-normal rando
 velocity (high-frequency, the checkerboard-heavy case) and a smooth Gaussian jet (low
 frequencies, the slow case for relaxation solvers).
 """
-import datetime
-import json
 import os
 import statistics
 import time
@@ -18,8 +16,7 @@ import time
 import numpy as np
 
 from bench import ensure_taichi, machine_name, note
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-RESULTS = os.path.join(ROOT, "bench", "results")
+from bench.report import RESULTS, now, pyplot, save_figure, write_results
 RESOLUTIONS = (32, 64, 128)
 FRAMES = {32: 20, 64: 8, 128: 3}
 WARMUP_FRAMES = 2
@@ -98,9 +95,7 @@ def residual_rows() -> list:
 
 
 def plot(rows, path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2))
     for solver in SOLVERS:
         frame = [r for r in rows if r["knob"] == "resolution" and r["solver"] == solver]
@@ -119,9 +114,7 @@ def plot(rows, path):
     for ax in (left, right):
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
 
 
 def run(args=None) -> dict:
@@ -138,11 +131,8 @@ def run(args=None) -> dict:
     note(f"dust: residual sweep at {RESIDUAL_RESOLUTION}^3 ...")
     rows.extend(residual_rows())
     result = {"suite": "dust", "machine": machine_name(), "arch": arch,
-              "when": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-              "rows": rows}
-    os.makedirs(RESULTS, exist_ok=True)
-    with open(os.path.join(RESULTS, "dust.json"), "w") as f:
-        json.dump(result, f, indent=1)
+              "when": now(), "rows": rows}
+    write_results("dust", result)
     plot(rows, os.path.join(RESULTS, "dust.png"))
     print(f"{'knob':<20}{'value':>7}  {'solver':<7}{'field':<8}{'ms':>10}  error")
     for r in rows:

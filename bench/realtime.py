@@ -1,27 +1,27 @@
 """`python main.py bench realtime`: the interactive window's displayed frame rate and real-time
 factor on the default `wall` scene at 640x360, and, with `--baseline REV`, the same measurement
 of another git revision interleaved with this tree's (ABAB), for a before/after ratio from one
-run. Results: bench/results/realtime.json (shared/CONTRACTS.md: rows with scene, res, arch,
-fps, realtime_factor, ms_per_frame, ms_spread) and realtime.png.
+run. Results: bench/results/realtime.json (the format of bench/report.py: rows with scene,
+res, arch, fps, realtime_factor, ms_per_frame, ms_spread) and realtime.png.
 
-Each measurement is a fresh process running bench/realtime_worker.py: the window (shown under
+Each measurement is a fresh process running bench/realtime_worker.py (the protocol of
+bench/worker.py): the window (shown under
 a display such as Xvfb, else headless) warms up by simulating the scene at full speed to
 WARMUP_S, after the impact, so the timed frames carry the fracture, debris and dust; then
 each displayed frame is timed in the window's own loop, with its slow-motion budget.
 """
-import datetime
 import json
 import os
 import shutil
 import statistics
 import subprocess
-import sys
 import tempfile
 
 from bench import machine_name, note
+from bench import worker as workers
+from bench.report import RESULTS, now, pyplot, save_figure, write_results
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-RESULTS = os.path.join(ROOT, "bench", "results")
 WORKER = os.path.join(ROOT, "bench", "realtime_worker.py")
 SCENE, RES = "wall", (640, 360)
 WARMUP_S = 0.6
@@ -33,20 +33,16 @@ TARGET_FPS = 30.0
 def measure(tree: str, arch: str, frames: int) -> dict:
     """One worker run against the source tree `tree`; its result dict."""
     with tempfile.TemporaryDirectory() as tmp:
-        out = os.path.join(tmp, "result.json")
         script = os.path.join(tmp, "realtime_worker.py")
         shutil.copy(WORKER, script)  # the same measuring code for every tree
         # every tree shares this one's packing cache (same inputs, same packing)
         env = dict(os.environ, PYTHONPATH=tree, TI_LOG_LEVEL="error",
                    TI_DESTRUCTION_CACHE=os.environ.get("TI_DESTRUCTION_CACHE", os.path.join(ROOT, ".cache")))
-        proc = subprocess.run([sys.executable, script, SCENE, str(RES[0]), str(RES[1]), arch,
-                               str(WARMUP_S), str(frames), out], cwd=tree, env=env,
-                              capture_output=True, text=True)
-        if proc.returncode != 0 or not os.path.exists(out):
-            tail = (proc.stderr or proc.stdout).strip().splitlines()[-3:]
-            raise RuntimeError(f"worker failed in {tree}: {' | '.join(tail)}")
-        with open(out) as f:
-            return json.load(f)
+        result, _, error = workers.run([script, SCENE, str(RES[0]), str(RES[1]), arch, str(WARMUP_S), str(frames)],
+                                       f"bench realtime: {tree}", env=env, cwd=tree, tries=1)
+        if result is None:
+            raise RuntimeError(f"worker failed in {tree}: {error}")
+        return result
 
 
 def baseline_tree(rev: str, tmp: str) -> str:
@@ -101,16 +97,13 @@ def run(args) -> int:
                                capture_output=True)
     rows = [summarise(v, label) for label, v in runs.items()]
     doc = {"suite": "realtime", "machine": machine_name(), "arch": arch,
-           "when": datetime.datetime.now(datetime.timezone.utc).astimezone().isoformat(timespec="seconds"),
-           "target_fps": TARGET_FPS, "baseline": rev, "rows": rows}
+           "when": now(), "target_fps": TARGET_FPS, "baseline": rev, "rows": rows}
     if rev:
         cur, base = rows[0], rows[1]
         doc["speedup"] = {"ms_per_frame": base["ms_per_frame"] / cur["ms_per_frame"],
                           **{f"{k}_ms": base["stage_ms"][k] / cur["stage_ms"][k]
                              for k in cur["stage_ms"] if cur["stage_ms"][k] > 0 and base["stage_ms"][k] > 0}}
-    os.makedirs(RESULTS, exist_ok=True)
-    with open(os.path.join(RESULTS, "realtime.json"), "w") as f:
-        json.dump(doc, f, indent=1)
+    write_results("realtime", doc)
     print_table(doc)
     plot(doc, os.path.join(RESULTS, "realtime.png"))
     return doc
@@ -132,9 +125,7 @@ def print_table(doc):
 
 
 def plot(doc, path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     rows = doc["rows"]
     stages = [k for k in rows[0]["stage_ms"] if any(r["stage_ms"][k] > 0 for r in rows)]
     fig, ax = plt.subplots(figsize=(7, 3.2))
@@ -152,6 +143,4 @@ def plot(doc, path):
     ax.set_title(f"{rows[0]['scene']} {rows[0]['res']}, {rows[0]['arch']}, window {rows[0]['window']}\n"
                  f"{doc['machine']}", fontsize=9)
     ax.legend(fontsize=7, loc="lower right")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)

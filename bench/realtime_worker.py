@@ -2,7 +2,10 @@
 baseline revision checked out elsewhere), so it imports only what every revision has:
 scenes.get_scene, app.window.WindowApp (ti_render.window before it moved) and Shot.step.
 
-    python realtime_worker.py SCENE WIDTH HEIGHT ARCH WARMUP_S FRAMES OUT_JSON
+    python realtime_worker.py SCENE WIDTH HEIGHT ARCH WARMUP_S FRAMES --out OUT_JSON
+
+(the worker protocol of bench/worker.py, which it cannot import: a baseline tree may predate
+it).
 
 The window is shown when a display exists (under Xvfb it costs what a user's window costs),
 else it renders headless. The scene first runs at full speed to WARMUP_S simulated seconds
@@ -19,7 +22,9 @@ STARTED = time.perf_counter()
 
 
 def main(argv):
-    scene_name, width, height, arch, warmup_s, frames, out = argv
+    if len(argv) != 8 or argv[6] != "--out":
+        sys.exit(f"usage: python realtime_worker.py SCENE WIDTH HEIGHT ARCH WARMUP_S FRAMES --out OUT_JSON, not {argv}")
+    scene_name, width, height, arch, warmup_s, frames, _, out = argv
     width, height, frames, warmup_s = int(width), int(height), int(frames), float(warmup_s)
     import taichi as ti
     ti.init(arch=getattr(ti, arch), log_level=ti.ERROR, offline_cache=True, random_seed=0)

@@ -1,8 +1,9 @@
 """`python main.py bench scenes`: what each scene computes, what it costs, and proof that what
 it does not use costs nothing. Results: bench/results/scenes.json and scenes.png.
 
-For every scene, two fresh processes (one with Taichi's kernel profiler, for the launches; one
-without, for the timings) build the Shot at 640x360 and draw FRAMES frames at full speed, the
+For every scene, two fresh processes (bench/worker.py: `python -m bench.scenes SCENE profile|time
+--out PATH`; one with Taichi's kernel profiler, for the launches; one without, for the
+timings) build the Shot at 640x360 and draw FRAMES frames at full speed, the
 first ones before anything breaks. It reports
 - the stages the scene enables (crushing and debris, dust, spotlight, control map);
 - the bytes of Taichi fields each part allocates (a disabled part must hold none);
@@ -13,18 +14,15 @@ first ones before anything breaks. It reports
   share of dust bricks that are occupied, of pixels the hull marcher entered, and of debris
   pieces asleep.
 """
-import datetime
-import json
 import os
 import statistics
-import subprocess
 import sys
-import tempfile
 
 from bench import machine_name, note
+from bench import worker as workers
+from bench.report import now, write_results
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-RESULTS = os.path.join(ROOT, "bench", "results")
 FRAMES = 24
 RES = (640, 360)
 STAGE_OF_KERNEL = (
@@ -80,7 +78,7 @@ def stage_of(kernel: str) -> str:
     return "other"
 
 
-def worker(scene_name: str, out: str, profile: bool) -> int:
+def worker(scene_name: str, profile: bool) -> dict:
     """One scene's figures; with `profile`, the kernel launches (the profiler syncs after
     every kernel, so the timings come from a run without it)."""
     import numpy as np
@@ -120,17 +118,17 @@ def worker(scene_name: str, out: str, profile: bool) -> int:
         frames.append(record)
     # the megakernel's top-level loops: offloaded tasks named substep_..._kernel_K
     tasks = sorted({n for n in launched if n.startswith("substep")})
-    result = {"scene": scene_name, "elements": w.n_elements, "bonds": w.n_bonds,
+    return {"scene": scene_name, "elements": w.n_elements, "bonds": w.n_bonds,
               "features": {"crushing": bool(w.crushing), "dust": w.dust is not None,
                            "spotlight": shot.spotlight is not None,
                            "control": scene.control.mode != "none"},
               "field_bytes": memory, "substep_tasks": len(tasks), "kernels_launched": launched,
               "frames": frames}
-    with open(out, "w") as f:
-        json.dump(result, f)
-    return 0
 
 
+def worker_arguments(parser):
+    parser.add_argument("scene")
+    parser.add_argument("mode", choices=("profile", "time"))
 
 
 def summarise(r: dict) -> dict:
@@ -162,34 +160,26 @@ def summarise(r: dict) -> dict:
 def run(args) -> int:
     from scenes import SCENES
     rows, failures = [], []
-    with tempfile.TemporaryDirectory() as tmp:
-        for name in SCENES:
-            note(f"bench scenes: {name}: {FRAMES} frames at {RES[0]}x{RES[1]} with the kernel profiler ...")
-            result = {}
-            for mode in ("profile", "time"):
-                out = os.path.join(tmp, f"{name}-{mode}.json")
-                proc = subprocess.run([sys.executable, "-m", "bench.scenes", name, out, mode], cwd=ROOT,
-                                      capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=ROOT))
-                if proc.returncode != 0:
-                    note(f"  failed: {' | '.join(proc.stderr.strip().splitlines()[-3:])}")
-                    break
-                with open(out) as f:
-                    result[mode] = json.load(f)
-            if len(result) < 2:
-                failures.append(name)
-                continue
-            timed = result["time"]
-            for f_timed, f_prof in zip(timed["frames"], result["profile"]["frames"]):
-                f_timed["launches"] = f_prof["launches"]
-            timed.update(kernels_launched=result["profile"]["kernels_launched"],
-                         substep_tasks=result["profile"]["substep_tasks"])
-            rows.append(summarise(timed))
+    for name in SCENES:
+        note(f"bench scenes: {name}: {FRAMES} frames at {RES[0]}x{RES[1]} with the kernel profiler ...")
+        result = {}
+        for mode in ("profile", "time"):
+            result[mode], _, _ = workers.run(["-m", "bench.scenes", name, mode], f"bench scenes: {name} {mode}",
+                                             env=dict(os.environ, PYTHONPATH=ROOT))
+            if result[mode] is None:
+                break
+        if result.get("time") is None:
+            failures.append(name)
+            continue
+        timed = result["time"]
+        for f_timed, f_prof in zip(timed["frames"], result["profile"]["frames"]):
+            f_timed["launches"] = f_prof["launches"]
+        timed.update(kernels_launched=result["profile"]["kernels_launched"],
+                     substep_tasks=result["profile"]["substep_tasks"])
+        rows.append(summarise(timed))
     doc = {"suite": "scenes", "machine": machine_name(), "arch": "cpu", "res": f"{RES[0]}x{RES[1]}",
-           "when": datetime.datetime.now(datetime.timezone.utc).astimezone().isoformat(timespec="seconds"),
-           "frames": FRAMES, "rows": rows, "failures": failures}
-    os.makedirs(RESULTS, exist_ok=True)
-    with open(os.path.join(RESULTS, "scenes.json"), "w") as f:
-        json.dump(doc, f, indent=1)
+           "when": now(), "frames": FRAMES, "rows": rows, "failures": failures}
+    write_results("scenes", doc)
     print_table(doc)
     return doc if not failures else 1
 
@@ -212,4 +202,5 @@ def print_table(doc):
 
 
 if __name__ == "__main__":
-    sys.exit(worker(sys.argv[1], sys.argv[2], sys.argv[3] == "profile"))
+    sys.exit(workers.main(sys.argv[1:], "python -m bench.scenes", worker_arguments,
+                          lambda a: worker(a.scene, a.mode == "profile")))

@@ -2,9 +2,9 @@
 against separate stage kernels, peak memory, and the time to the first frame of `wall`.
 
 The parent process only orchestrates: every configuration runs in a fresh subprocess
-(`python -m bench.sim scaling|startup ...`) so that Taichi state is clean and peak RSS
-(`ru_maxrss`) belongs to that configuration alone. Results go to bench/results/sim.json
-(shared/CONTRACTS.md) and bench/results/sim.png.
+(`python -m bench.sim scaling|startup ... --out PATH`, bench/worker.py) so that Taichi state is
+clean and peak RSS (`ru_maxrss`) belongs to that configuration alone. Results go to
+bench/results/sim.json (the format of bench/report.py) and bench/results/sim.png.
 
 Workload of one size N: the `wall` scene's box (height 2.5 m, thickness 0.3 m) widened until
 the jittered packing at the wall's spacing holds about N elements, the wall's material and
@@ -13,22 +13,19 @@ ball thrown at the centre from just in front of the face. Every timed batch star
 same state (World.reset, then the throw) and runs the same substeps, so both variants time
 the same physics: the ball's impact (projectile and element contacts, bonds breaking).
 """
-import argparse
-import datetime
-import json
 import math
 import os
-import resource
 import shutil
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
 
 from bench import machine_name, note
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-RESULTS = os.path.join(ROOT, "bench", "results")
+from bench import worker as workers
+from bench.report import RESULTS, now, print_header, pyplot, revision, save_figure, spread, write_results
+from bench.worker import peak_rss_mb
+
 SUBSTEPS_PER_BATCH = 50
 STARTUP_PAIRS = 3          # cold + warm runs of the wall scene, each pair with fresh caches
 REFERENCE_SIZE = 4000      # linearity is cost per element-substep relative to this size
@@ -73,14 +70,6 @@ def init_taichi(arch: str, **extra) -> str:
             if name == candidates[-1]:
                 raise
     raise RuntimeError(f"no {arch} backend")
-
-
-def peak_rss_mb() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: KiB
-
-
-def spread(values):
-    return {"median": statistics.median(values), "min": min(values), "max": max(values)}
 
 
 # ----------------------------------------------------------------------------- workload
@@ -237,62 +226,26 @@ def worker_startup(arch: str, ti_cache: str) -> dict:
             "steady_ms_per_substep": 1e3 * per_substep, "peak_rss_mb": peak_rss_mb(), **phases}
 
 
-def worker_main(argv) -> int:
-    parser = argparse.ArgumentParser(prog="python -m bench.sim")
+def worker_arguments(parser):
     parser.add_argument("mode", choices=("scaling", "startup"))
-    parser.add_argument("--out", required=True)
     parser.add_argument("--arch", default="cpu")
     parser.add_argument("--size", type=int, default=4000)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--substeps", type=int, default=SUBSTEPS_PER_BATCH)
     parser.add_argument("--ti-cache", default=None)
-    a = parser.parse_args(argv)
+
+
+def measure(a) -> dict:
     if a.mode == "scaling":
-        result = worker_scaling(a.size, a.arch, a.repeats, a.substeps)
-    else:
-        result = worker_startup(a.arch, a.ti_cache)
-    with open(a.out, "w") as f:
-        json.dump(result, f)
-    return 0
+        return worker_scaling(a.size, a.arch, a.repeats, a.substeps)
+    return worker_startup(a.arch, a.ti_cache)
 
 
 # ----------------------------------------------------------------------------- parent
-def run_worker(args_list, env=None, tries=2) -> tuple[dict | None, float, str]:
-    """Run one worker subprocess, again once if it fails (Taichi reads kernel source from
-    disk when it compiles, so a source file edited during a run can break that one run);
-    (result or None, wall seconds, error text)."""
-    first_error = ""
-    for attempt in range(tries):
-        result, wall, error = _run_worker_once(args_list, env)
-        if result is not None:
-            if attempt:
-                result["retried_after"] = first_error
-            return result, wall, error
-        if attempt == 0:
-            first_error = error
-            note(f"bench sim: worker {' '.join(args_list[:3])} failed ({error}); retrying once")
-    return result, wall, error
-
-
-def _run_worker_once(args_list, env=None) -> tuple[dict | None, float, str]:
-    fd, out = tempfile.mkstemp(prefix="bench-sim-", suffix=".json")
-    os.close(fd)
-    started = time.perf_counter()
-    try:
-        done = subprocess.run([sys.executable, "-m", "bench.sim", *args_list, "--out", out],
-                              cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                              text=True, timeout=WORKER_TIMEOUT_S)
-        wall = time.perf_counter() - started
-        if done.returncode != 0:
-            tail = done.stderr.strip().splitlines()[-1:] or [f"exit code {done.returncode}"]
-            return None, wall, f"exit code {done.returncode}: {tail[0][:300]}"
-        with open(out) as f:
-            return json.load(f), wall, ""
-    except subprocess.TimeoutExpired:
-        return None, time.perf_counter() - started, f"timed out after {WORKER_TIMEOUT_S} s"
-    finally:
-        if os.path.exists(out):
-            os.unlink(out)
+def run_worker(args_list, env=None) -> tuple[dict | None, float, str]:
+    """One worker subprocess (bench/worker.py); (result or None, wall seconds, error text)."""
+    return workers.run(["-m", "bench.sim", *args_list], f"bench sim: {' '.join(args_list[:3])}",
+                       env=env, timeout=WORKER_TIMEOUT_S)
 
 
 def measure_startup(arch: str) -> dict:
@@ -346,26 +299,13 @@ def measure_startup(arch: str) -> dict:
     return summary
 
 
-def source_revision() -> str:
-    """The git commit the solver was measured at, with '+dirty' when ti_sim/ has edits."""
-    try:
-        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
-                              text=True, timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--", "ti_sim"], cwd=ROOT,
-                               capture_output=True, text=True, timeout=10).stdout.strip()
-        return head + ("+dirty" if dirty else "") if head else "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-
-
 def run(args) -> int:
     sizes = parse_sizes(getattr(args, "sizes", "1000,4000,16000,64000"))
     repeats = int(getattr(args, "repeats", 5))
     arch = getattr(args, "arch", "cpu")
-    os.makedirs(RESULTS, exist_ok=True)
-    when = datetime.datetime.now(datetime.timezone.utc).astimezone().isoformat(timespec="seconds")
+    when = now()
     configs, failures = [], []
-    revision = source_revision()
+    measured_at = revision()
     for size in sizes:
         note(f"bench sim: {size} elements: packing, compiling, {repeats} x 2 batches of "
              f"{SUBSTEPS_PER_BATCH} substeps ...")
@@ -387,7 +327,7 @@ def run(args) -> int:
 
     rows = make_rows(configs)
     doc = {"suite": "sim", "machine": machine_name(), "arch": configs[0]["arch"] if configs else arch,
-           "when": when, "revision": revision, "rows": rows, "startup": startup,
+           "when": when, "revision": measured_at, "rows": rows, "startup": startup,
            "linearity": linearity_summary(rows), "failures": failures,
            "method": {"substeps_per_batch": SUBSTEPS_PER_BATCH, "batches": repeats,
                       "interleaving": "ABBA per batch pair, same subprocess",
@@ -397,9 +337,7 @@ def run(args) -> int:
                                   "every batch starts from World.reset() and the same throw",
                       "peak_rss_mb": "per subprocess, which runs both variants of its size",
                       "reference_size": REFERENCE_SIZE, "linearity_target": LINEARITY_TARGET}}
-    path = os.path.join(RESULTS, "sim.json")
-    with open(path, "w") as f:
-        json.dump(doc, f, indent=1)
+    path = write_results("sim", doc)
     print_table(doc)
     if rows:
         plot(rows, os.path.join(RESULTS, "sim.png"), doc["machine"])
@@ -470,8 +408,7 @@ def print_table(doc) -> None:
     header = (f"{'elements':>8} {'bonds':>7} {'variant':<10} {'ms/substep':>10} {'[min, max]':>17} "
               f"{'elem-substeps/s':>15} {'launch':>6} {'per-elem vs ref':>15} {'RSS MB':>7} {'compile s':>9} "
               f"{'CPU ms':>7} {'CPU/elem vs ref':>15} {'load':>5}")
-    print(header)
-    print("-" * len(header))
+    print_header(header)
     for r in rows:
         lo, hi = r["ms_spread"]
         print(f"{r['elements']:>8} {r['bonds']:>7} {r['variant']:<10} {r['ms_per_substep']:>10.3f} "
@@ -505,9 +442,7 @@ def print_table(doc) -> None:
 
 
 def plot(rows, path, machine) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2))
     for variant, marker in (("megakernel", "o"), ("separate", "s")):
         mine = sorted((r for r in rows if r["variant"] == variant), key=lambda r: r["elements"])
@@ -534,11 +469,8 @@ def plot(rows, path, machine) -> None:
     for ax in (left, right):
         ax.grid(True, which="both", alpha=0.3)
         ax.legend()
-    fig.suptitle(f"bench sim: {machine}", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, f"bench sim: {machine}", dpi=110)
 
 
 if __name__ == "__main__":
-    sys.exit(worker_main(sys.argv[1:]))
+    sys.exit(workers.main(sys.argv[1:], "python -m bench.sim", worker_arguments, measure))

@@ -17,19 +17,15 @@ Also the key-light sweep's stride (VolumeConfig.light_stride) on the blob: ms of
 pass and the error of the per-cell light transmittance against its closed form.
 Results: bench/results/volume.json and volume.png.
 """
-import datetime
-import json
 import os
 import statistics
-import sys
 import time
 import types
 
 import numpy as np
 
 from bench import ensure_taichi, machine_name, note
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-RESULTS = os.path.join(ROOT, "bench", "results")
+from bench.report import RESULTS, now, pyplot, save_figure, write_results
 RESOLUTIONS = ((640, 360), (1280, 720))
 HULL_SAMPLES = (16, 32, 64, 128)
 SLICE_COUNTS = (16, 32, 64, 128, 256)
@@ -204,15 +200,13 @@ def run(args=None):
     summary = compare(rows)
     light_rows = light_stride_rows(ti, grid)
 
-    os.makedirs(RESULTS, exist_ok=True)
     out = {"suite": "volume", "bench": "volume", "arch": arch, "grid": list(grid.dims),
            "machine": machine_name(),
-           "when": datetime.datetime.now().isoformat(timespec="seconds"),
+           "when": now(),
            "error_measure": "display-image RMSE / max abs vs hull march with 16x the largest "
                             "sample count", "rows": rows, "comparison": summary,
            "light_rows": light_rows}
-    with open(os.path.join(RESULTS, "volume.json"), "w") as f:
-        json.dump(out, f, indent=1)
+    write_results("volume", out)
     _plot(rows, images)
     print(f"{'workload':8s} {'method':7s} {'samples':>7s} {'res':>9s} {'ms':>9s} "
           f"{'rmse':>8s} {'max_err':>8s}")
@@ -232,9 +226,7 @@ def run(args=None):
 
 
 def _plot(rows, images):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     fig = plt.figure(figsize=(14, 8))
     ax = fig.add_subplot(2, 1, 1)
     for name in ("box", "blob", "wall"):
@@ -254,11 +246,8 @@ def _plot(rows, images):
         a.imshow(np.clip(images[key].transpose(1, 0, 2)[::-1], 0, 1))
         a.set_title(" ".join(str(k) for k in key), fontsize=7)
         a.axis("off")
-    fig.tight_layout()
-    fig.savefig(os.path.join(RESULTS, "volume.png"), dpi=90)
-    plt.close(fig)
+    save_figure(fig, os.path.join(RESULTS, "volume.png"), dpi=90)
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, ROOT)
     run()

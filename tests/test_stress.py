@@ -1,29 +1,27 @@
 """Stress tests: the stable time step against the solver's bound, violent inputs, a short soak.
 
-The cases are bench/stress.py's, at their small size: a 1.0 x 1.0 x 0.3 m box of the `wall`
-scene's material, spacing and anchoring (300 elements, crushing on, no dust) instead of the
-3,000-element scene, and fewer frames; `python main.py bench stress` runs the full sizes.
-A violent input passes when it either runs with bounded energy (never above 1 + ENERGY_MARGIN
-times its t = 0 value: input kinetic + initial elastic + gravity potential) and finite state,
-or stops with a one-sentence ConfigError / SimulationError.
-
-Tests marked xfail(strict=True) are findings: the solver does not meet the requirement yet
-(each reason says what fails and by how much). They turn into failures (XPASS) the day the
-solver is fixed, so that the marker is removed then.
+The cases are bench/stress_cases.py's and bench/stress_dt.py's, at their small size: a
+1.0 x 1.0 x 0.3 m box of the `wall` scene's material, spacing and anchoring (300 elements,
+crushing on, no dust) instead of the 3,000-element scene, and fewer frames; `python main.py
+bench stress` runs the full sizes. A violent input passes when it either runs with bounded
+energy (never above 1 + ENERGY_MARGIN times its t = 0 value: input kinetic + initial elastic +
+gravity potential) and finite state, or stops with a one-sentence ConfigError /
+SimulationError.
 """
 import dataclasses
 
 import pytest
 
-from bench import stress
+from bench import stress_cases as cases
+from bench import stress_dt
 from ti_sim.config import SolverConfig
 from ti_sim.world import World
 
 
 def small_box_world(**material_changes):
     from scenes.wall import SCENE
-    material = dataclasses.replace(SCENE.material, **stress.UNBREAKABLE, **material_changes)
-    world = World(stress.box_packing(stress.STABLE_BOX, stress.STABLE_SPACING), material,
+    material = dataclasses.replace(SCENE.material, **cases.UNBREAKABLE, **material_changes)
+    world = World(cases.box_packing(cases.STABLE_BOX, cases.STABLE_SPACING), material,
                   SolverConfig(gravity=(0.0, 0.0, 0.0), ground=False))
     return world
 
@@ -46,21 +44,21 @@ def test_stable_dt_bound_is_safe_and_within_2x(cpu, changes):
     """Energy stays bounded at the solver's bound dt_limit (safe) and blows up
     at twice it (the bound is within 2x of the real limit), for several stiffness/mass ratios."""
     world = small_box_world(**changes)
-    v0, w0 = stress.perturbation(world.n_elements)
-    stable, ratio, done, _ = stress.energy_trial(world, world.dt_limit, v0, w0)
+    v0, w0 = cases.perturbation(world.n_elements)
+    stable, ratio, done, _ = stress_dt.energy_trial(world, world.dt_limit, v0, w0)
     assert stable, (f"energy grew x{ratio:.3g} within {done} substeps at dt = dt_limit = "
                     f"{world.dt_limit:.3g} s: the solver's bound is not safe")
-    stable, ratio, done, _ = stress.energy_trial(world, 2.0 * world.dt_limit, v0, w0)
-    assert not stable, (f"energy stayed within x{stress.STABLE_GROWTH:g} for {done} substeps at "
+    stable, ratio, done, _ = stress_dt.energy_trial(world, 2.0 * world.dt_limit, v0, w0)
+    assert not stable, (f"energy stayed within x{stress_dt.STABLE_GROWTH:g} for {done} substeps at "
                         f"2 x dt_limit: the bound is more than 2x too cautious")
 
 
 # ----------------------------------------------------------------------------- violent inputs
 @pytest.mark.parametrize("factor", [10.0, 100.0], ids=["10x (80 m/s)", "100x (800 m/s)"])
 def test_fast_impact_hits_with_bounded_energy(cpu, factor):
-    r = stress.case_impact("small", factor)
+    r = cases.case_impact("small", factor)
     assert r["outcome"] == "bounded", describe(r)
-    assert r["max_energy_ratio"] <= 1.0 + stress.ENERGY_MARGIN, describe(r)
+    assert r["max_energy_ratio"] <= 1.0 + cases.ENERGY_MARGIN, describe(r)
     assert r["hit"] and not r["tunnelled_silently"], \
         (f"the {r['ball_speed_in']:.0f} m/s ball did not hit: {r['bonds_broken']} bonds broken, "
          f"{r['elements_moving']} elements moving, momentum lost {r['ball_momentum_lost']:.3f}")
@@ -68,19 +66,19 @@ def test_fast_impact_hits_with_bounded_energy(cpu, factor):
 
 
 def test_pile_dropped_from_height_keeps_energy_bounded(cpu):
-    r = stress.case_pile("small")
+    r = cases.case_pile("small")
     assert r["state_finite"], describe(r)
     assert r["passes"], describe(r)
 
 
 def test_half_overlapping_elements_keep_energy_bounded(cpu):
-    r = stress.case_overlap("small")
+    r = cases.case_overlap("small")
     assert r["elastic_in"] > 0.5 * r["energy_in"], "the start should be dominated by the overlap energy"
     assert r["passes"], describe(r)
 
 
 def test_projectile_inside_the_object_at_start(cpu):
-    r = stress.case_inside("small")
+    r = cases.case_inside("small")
     assert r["passes"], describe(r)
     if r["outcome"] == "stopped":
         assert r["names_index"], f"the error names no element: {r['message']!r}"
@@ -91,8 +89,8 @@ def test_projectile_inside_the_object_at_start(cpu):
 
 @pytest.mark.parametrize("name", ["open plane", "double-sided sheet", "flat box"])
 def test_zero_thickness_mesh_through_the_cli_is_one_sentence(tmp_path, name):
-    path = stress.zero_thickness_meshes(str(tmp_path))[name]
-    returncode, lines, _ = stress.cli_zero_thickness(path, timeout=240)
+    path = cases.zero_thickness_meshes(str(tmp_path))[name]
+    returncode, lines, _ = cases.cli_zero_thickness(path, timeout=240)
     assert returncode == 2, f"exit status {returncode}, stderr: {lines}"
     assert not any("Traceback" in line for line in lines), "\n".join(lines)
     assert len(lines) == 1 and lines[0].startswith("error: ") and lines[0].endswith("."), lines
@@ -100,14 +98,14 @@ def test_zero_thickness_mesh_through_the_cli_is_one_sentence(tmp_path, name):
 
 
 def test_zero_volume_mesh_given_to_build_packing_is_a_config_error():
-    results = stress.case_zero_thickness_packing()
+    results = cases.case_zero_thickness_packing()
     for name, r in results.items():
         assert r["error"] is not None, f"{name}: build_packing accepted a zero-volume mesh"
         assert r["error"].count(". ") == 0 and r["error"].endswith("."), f"{name}: {r['error']!r}"
 
 
 def test_debris_pool_overflow_goes_to_dust_and_conserves_mass(cpu):
-    r = stress.case_debris_capacity("small", capacity=4)
+    r = cases.case_debris_capacity("small", capacity=4)
     assert r["passes"], describe(r)
     assert r["elements_crushed"] > 0, "nothing crushed: the test needs crushing"
     assert r["debris_alive"] == 4 and r["debris_overflow"] > 0, \
@@ -119,14 +117,14 @@ def test_debris_pool_overflow_goes_to_dust_and_conserves_mass(cpu):
 
 
 def test_cell_capacity_overflow_is_counted_not_silent(cpu):
-    r = stress.case_grid_capacity("small", "cell_capacity", 2)
+    r = cases.case_grid_capacity("small", "cell_capacity", 2)
     assert r["grid_overflow"] > 0, "2 elements per grid bucket cannot hold this wall, yet no overflow was counted"
     assert r["passes"], describe(r)
     assert r["state_finite"]
 
 
 def test_break_log_truncates_while_the_count_goes_on(cpu):
-    r = stress.case_break_log("small", capacity=8)
+    r = cases.case_break_log("small", capacity=8)
     assert r["passes"], describe(r)
     assert r["log_count"] > 8 and r["log_entries"] == 8, f"{r['log_count']} breaks, {r['log_entries']} logged"
     assert r["log_truncated"], "a log holding 8 of its breaks does not say it was truncated"
@@ -136,7 +134,7 @@ def test_break_log_truncates_while_the_count_goes_on(cpu):
 
 
 def test_nan_in_one_element_is_caught_within_one_frame_and_named(cpu):
-    r = stress.case_nan_injected("small", at_frame=2)
+    r = cases.case_nan_injected("small", at_frame=2)
     assert r["outcome"] == "stopped" and r["error_type"] == "SimulationError", describe(r)
     assert r["detected_within_one_frame"], f"injected before frame 2, detected in frame {r['detected_at_frame']}"
     assert r["names_victim"], f"the message should name element {r['victim']}: {r['message']!r}"
@@ -144,7 +142,7 @@ def test_nan_in_one_element_is_caught_within_one_frame_and_named(cpu):
 
 
 def test_dt_above_the_stable_limit_does_not_diverge_silently(cpu):
-    r = stress.case_dt_over_limit("small", 1.5, frames=4, breakable=False)
+    r = cases.case_dt_over_limit("small", 1.5, frames=4, breakable=False)
     assert r["passes"], describe(r)
 
 
@@ -152,13 +150,13 @@ def test_dt_above_the_stable_limit_does_not_diverge_silently(cpu):
 def test_short_soak_with_rethrows_and_resets(cpu):
     """300 frames (after a 100-frame warm-up) of the small wall at 20 substeps per frame, a ball
     every 25 frames, a reset every 100: no NaN, and resident memory does not grow."""
-    r, samples = stress.soak(frames=300, size="small", substeps=20, throw_every=25, reset_every=100,
-                             sample_every=25)
+    r, samples = cases.soak(frames=300, size="small", substeps=20, throw_every=25, reset_every=100,
+                            sample_every=25)
     assert r["error"] is None, r["error"]
     assert r["frames_done"] == 300 and r["state_finite"]
     assert r["throws"] == 12 and r["resets"] == 3
     assert r["max_bonds_broken"] > 0, "the balls broke nothing: the soak exercised no breaking"
-    assert r["max_energy_over_budget"] <= 1.0 + stress.ENERGY_MARGIN, \
+    assert r["max_energy_over_budget"] <= 1.0 + cases.ENERGY_MARGIN, \
         (f"energy reached {r['max_energy_over_budget']:.3f} x the wall at rest plus the balls thrown since "
          "the last reset")
     assert r["rss_growth_mb"] < 4.0, \
