@@ -2,9 +2,10 @@
 import numpy as np
 import pytest
 
-from bench import accuracy
+from bench import accuracy_cases as cases
 from ti_sim import bonds as bondlib
 from ti_sim.config import MaterialConfig, Projectile, SolverConfig
+from ti_sim.simulation import Simulation
 from ti_sim.world import World
 
 from .bodies import lattice
@@ -23,23 +24,23 @@ def cantilever(shape=(6, 2, 2), spacing=0.1):
 def test_measures_on_known_cases():
     rng = np.random.default_rng(0)
     x = rng.standard_normal((50, 3))
-    assert accuracy.position_rms(x, x) == 0.0
-    assert accuracy.position_rms(x + [3e-3, 4e-3, 0.0], x) == pytest.approx(5e-3, rel=1e-9)
-    assert accuracy.curve_distance([1, 2, 3], [1, 2, 3]) == 0.0
-    assert accuracy.curve_distance([2, 2, 4], [1, 2, 3]) == pytest.approx(2.0 / 6.0)
-    assert accuracy.relative_error(1.1, 1.0) == pytest.approx(0.1)
+    assert cases.position_rms(x, x) == 0.0
+    assert cases.position_rms(x + [3e-3, 4e-3, 0.0], x) == pytest.approx(5e-3, rel=1e-9)
+    assert cases.curve_distance([1, 2, 3], [1, 2, 3]) == 0.0
+    assert cases.curve_distance([2, 2, 4], [1, 2, 3]) == pytest.approx(2.0 / 6.0)
+    assert cases.relative_error(1.1, 1.0) == pytest.approx(0.1)
     # fragments: a chain 0-1-2-3 with its middle bond broken and element 3 crushed: live
     # elements 0 and 1 lie in a fragment of 2, element 2 is alone
-    sizes = accuracy.fragment_sizes(np.array([[0, 1], [1, 2], [2, 3]]), [True, False, True],
-                                    [True, True, True, False])
+    sizes = cases.fragment_sizes(np.array([[0, 1], [1, 2], [2, 3]]), [True, False, True],
+                                 [True, True, True, False])
     assert sorted(sizes) == [1, 2, 2], f"element-weighted sizes {sizes}"
     # the size distance barely moves when the big fragment loses a few elements, and is
     # the log10 gap when everything shatters
     whole = np.full(2000, 2000)
     chipped = np.concatenate([np.full(1990, 1990), np.ones(10)])
-    assert accuracy.size_distance(whole, whole) == 0.0
-    assert accuracy.size_distance(chipped, whole) < 0.02
-    assert accuracy.size_distance(np.ones(2000), whole) == pytest.approx(np.log10(2000.0))
+    assert cases.size_distance(whole, whole) == 0.0
+    assert cases.size_distance(chipped, whole) < 0.02
+    assert cases.size_distance(np.ones(2000), whole) == pytest.approx(np.log10(2000.0))
 
 
 def blob(resolution, centre=(0.0, 1.5, 0.0), lower=(-2.0, 0.0, -2.0), size=4.0):
@@ -53,36 +54,36 @@ def blob(resolution, centre=(0.0, 1.5, 0.0), lower=(-2.0, 0.0, -2.0), size=4.0):
 def test_dust_measures_conserve_mass_and_converge():
     fine, lo, h_fine = blob(48)
     coarse, _, h_coarse = blob(24)
-    blocks = accuracy.block_mass(coarse, lo, h_coarse, lo, 4.0 / 16, (16, 16, 16))  # cells split
+    blocks = cases.block_mass(coarse, lo, h_coarse, lo, 4.0 / 16, (16, 16, 16))  # cells split
     assert blocks.sum() == pytest.approx(coarse.sum() * h_coarse ** 3, rel=1e-12)
-    assert accuracy.mass_l1(fine, lo, h_fine, fine, lo, h_fine, 0.25) == 0.0
-    assert accuracy.density_l1(fine, lo, h_fine, fine, lo, h_fine) < 1e-12  # resampling round-off
-    errors = [accuracy.mass_l1(*blob(n), fine, lo, h_fine, 0.25) for n in (12, 24)]
+    assert cases.mass_l1(fine, lo, h_fine, fine, lo, h_fine, 0.25) == 0.0
+    assert cases.density_l1(fine, lo, h_fine, fine, lo, h_fine) < 1e-12  # resampling round-off
+    errors = [cases.mass_l1(*blob(n), fine, lo, h_fine, 0.25) for n in (12, 24)]
     # cells of 1/3 m and 1/6 m against 1/12 m, compared on 1/4 m blocks: a blurred but
     # mass-true picture that sharpens with resolution
     assert errors[1] < 0.5 * errors[0] < 0.1, f"mass L1 of a sampled blob at 12, 24 cells: {errors}"
     moved, _, _ = blob(48, centre=(0.5, 1.5, 0.0))
-    assert accuracy.mass_l1(moved, lo, h_fine, fine, lo, h_fine, 0.25) > 5 * errors[1]  # 0.5 m off
-    dens = [accuracy.density_l1(*blob(n), fine, lo, h_fine) for n in (12, 24)]
+    assert cases.mass_l1(moved, lo, h_fine, fine, lo, h_fine, 0.25) > 5 * errors[1]  # 0.5 m off
+    dens = [cases.density_l1(*blob(n), fine, lo, h_fine) for n in (12, 24)]
     assert dens[1] < dens[0], f"density L1 at 12, 24 cells: {dens}"
 
 
 def test_elastic_error_is_zero_for_a_rerun_and_falls_with_dt(cpu):
     _, world = cantilever()
+    sim = Simulation(world)
     frame = 0.01
     base = world.dt_max
 
     def run(dt):
-        with accuracy.substep(world, dt):
-            return accuracy.run_frames(world, 2, positions=True, frame_dt=frame)
+        return cases.run_frames(sim, 2, positions=True, frame_dt=frame, dt_max=dt)
 
     reference = run(base / 16)
     first = run(base)
-    assert accuracy.elastic_errors(run(base), first, 0.1)["position_rms_m"] == 0.0, \
+    assert cases.elastic_errors(run(base), first, 0.1)["position_rms_m"] == 0.0, \
         "a rerun on the CPU must repeat bit for bit"
-    errors = [accuracy.elastic_errors(run(base * f), reference, 0.1)["position_rms_m"] for f in (0.5, 0.25)]
-    errors.insert(0, accuracy.elastic_errors(first, reference, 0.1)["position_rms_m"])
-    motion = accuracy.position_rms(reference["positions"][-1], reference["start"])
+    errors = [cases.elastic_errors(run(base * f), reference, 0.1)["position_rms_m"] for f in (0.5, 0.25)]
+    errors.insert(0, cases.elastic_errors(first, reference, 0.1)["position_rms_m"])
+    motion = cases.position_rms(reference["positions"][-1], reference["start"])
     print(f"errors {errors} m, motion {motion:.3g} m")
     assert errors[0] > errors[1] > errors[2] > 0.0, f"errors at dt x 1, 1/2, 1/4: {errors}"
     # first order: (1 - 1/16) / (1/4 - 1/16) = 5 from dt to dt/4
@@ -99,20 +100,20 @@ def test_knobs_match_a_rebuilt_world_and_restore(cpu):
     soft = MaterialConfig(**{**UNBREAKABLE, "youngs_modulus": material.youngs_modulus * scale})
     consts = bondlib.bond_constants(body, soft, mass, inertia)
     omega, gamma = bondlib.stability_limits(body, consts, mass, inertia, soft, ground=world.solver.ground)
-    with accuracy.stiffness_scaled(world, scale):
+    with cases.stiffness_scaled(world, scale):
         np.testing.assert_allclose(world.stiffness.to_numpy(), consts["stiffness"], rtol=1e-6)
         np.testing.assert_allclose(world.damping.to_numpy(), consts["damping"], rtol=1e-6)
         assert world.dt_max == pytest.approx(world.solver.dt_safety * bondlib.stable_step(omega, gamma),
                                              rel=1e-6)
         assert float(world.youngs_modulus[None]) == pytest.approx(soft.youngs_modulus, rel=1e-6)
-    with accuracy.unbreakable(world):
+    with cases.unbreakable(world):
         assert np.all(world.limit.to_numpy() >= 1e5 * saved["limit"])
     for name, value in saved.items():
         assert np.array_equal(getattr(world, name).to_numpy(), value), f"{name} not restored"
     assert world.dt_max == dt_max and float(world.youngs_modulus[None]) == e and world.material is material
     # a ball thrown at the bar's end face along x, under gravity, placed 5 mm before contact
     ball = Projectile(position=(-1.0, 1.05, 0.05), velocity=(4.0, 0.5, 0.0), radius=0.1)
-    placed = accuracy.ball_at_contact(world, ball, gap=0.005)
+    placed = cases.ball_at_contact(world, ball, gap=0.005)
     x = world.state()["x"]
     clearance = (np.linalg.norm(x - placed.position, axis=1) - body.radii).min() - ball.radius
     assert clearance == pytest.approx(0.005, abs=1e-6)

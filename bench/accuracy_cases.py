@@ -1,0 +1,262 @@
+"""The measures and knobs of `bench accuracy` (bench/accuracy.py says what it sweeps), shared
+with tests/test_bench_accuracy.py: the error measures (positions, curves, fragment sizes, dust
+fields), the knobs applied to a built World (unbreakable bonds, scaled stiffness), the ball
+placed just before contact, and the frame runner (Simulation.step_frame).
+"""
+import contextlib
+import dataclasses
+
+import numpy as np
+from scipy.ndimage import map_coordinates
+from scipy.stats import wasserstein_distance
+
+from ti_sim.control import fragments, weighted_median_size
+
+FRAME_DT = 1.0 / 30.0
+BALL_GAP = 0.005
+"""m between the ball and the nearest element when a run starts."""
+UNBREAKABLE = 1e6
+"""Factor on the bond limits and crush thresholds of the runs with unbreakable bonds."""
+
+
+# ----------------------------------------------------------------------------- measures
+def position_rms(x, x_ref) -> float:
+    """Root mean square over the elements of |x - x_ref|, m."""
+    d = np.asarray(x, np.float64) - np.asarray(x_ref, np.float64)
+    return float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
+
+
+def curve_distance(curve, reference) -> float:
+    """sum |curve - reference| / sum |reference| over matching samples (0 if both vanish)."""
+    a, b = np.asarray(curve, np.float64), np.asarray(reference, np.float64)
+    den = np.abs(b).sum()
+    num = np.abs(a - b).sum()
+    return float(num / den) if den > 0 else (0.0 if num == 0 else float("inf"))
+
+
+def relative_error(value, reference) -> float:
+    if reference == 0:
+        return 0.0 if value == 0 else float("inf")
+    return abs(float(value) - float(reference)) / abs(float(reference))
+
+
+def size_distance(sizes, reference) -> float:
+    """Wasserstein-1 distance between two distributions of log10 size (decades): how far,
+    on average, the sizes must move to turn one into the other. Unlike a Kolmogorov-Smirnov
+    distance it does not jump when the one fragment holding most elements (the anchored
+    wall) changes its size by a few elements."""
+    return float(wasserstein_distance(np.log10(sizes), np.log10(reference)))
+
+
+def fragment_sizes(bonds, intact, alive) -> np.ndarray:
+    """Element-weighted fragment sizes: for each live element, the element count of its
+    fragment (connected components of the intact bonds, ti_sim.control.fragments)."""
+    alive = np.asarray(alive, bool)
+    labels = fragments(len(alive), np.asarray(bonds), np.asarray(intact, bool))
+    counts = np.bincount(labels[alive], minlength=labels.max() + 1)
+    return counts[labels[alive]]
+
+
+def resampled(density, lower, h, points) -> np.ndarray:
+    """Trilinear samples of a cell-centred field (cells of edge h from `lower`) at points
+    (P, 3), clamped to the outermost cell centres."""
+    coords = ((np.asarray(points, np.float64) - np.asarray(lower)) / h - 0.5).T
+    return map_coordinates(np.asarray(density, np.float64), coords, order=1, mode="nearest")
+
+
+def density_l1(density, lower, h, ref_density, ref_lower, ref_h) -> float:
+    """L1 distance of a density field (kg/m^3) to a reference one over the reference's
+    cells, after resampling onto its cell centres, relative to the reference's mass."""
+    ref = np.asarray(ref_density, np.float64)
+    axes = [ref_lower[a] + (np.arange(ref.shape[a]) + 0.5) * ref_h for a in range(3)]
+    points = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    mine = resampled(density, lower, h, points).reshape(ref.shape)
+    mass = ref.sum()
+    return float(np.abs(mine - ref).sum() / mass) if mass > 0 else 0.0
+
+
+def _overlaps(lower, h, cells, edges) -> np.ndarray:
+    """(blocks, cells) fraction of each cell (from `lower`, edge h) inside each block."""
+    lo = lower + h * np.arange(cells)
+    width = np.minimum(edges[1:, None], lo[None, :] + h) - np.maximum(edges[:-1, None], lo[None, :])
+    return np.clip(width, 0.0, None) / h
+
+
+def block_mass(density, lower, h, block_lower, block, blocks) -> np.ndarray:
+    """Mass (kg) of a cell-centred density in each cube of edge `block` of a blocks^3 grid
+    from block_lower: exact for any cell size (cells split by their overlap)."""
+    rho = np.asarray(density, np.float64)
+    w = [_overlaps(lower[a], h, rho.shape[a], block_lower[a] + block * np.arange(blocks[a] + 1))
+         for a in range(3)]
+    return np.einsum("ai,bj,ck,ijk->abc", w[0], w[1], w[2], rho, optimize=True) * h ** 3
+
+
+def mass_l1(density, lower, h, ref_density, ref_lower, ref_h, block) -> float:
+    """L1 distance of the mass per block of edge `block` (over the reference's domain) to the
+    reference's, relative to the reference's mass: where the dust went, at a scale every
+    grid of the sweep resolves."""
+    ref = np.asarray(ref_density)
+    blocks = [int(round(ref.shape[a] * ref_h / block)) for a in range(3)]
+    mine = block_mass(density, lower, h, ref_lower, block, blocks)
+    theirs = block_mass(ref, ref_lower, ref_h, ref_lower, block, blocks)
+    total = theirs.sum()
+    return float(np.abs(mine - theirs).sum() / total) if total > 0 else 0.0
+
+
+def elastic_errors(run, ref, spacing) -> dict:
+    per_frame = [position_rms(x, xr) for x, xr in zip(run["positions"], ref["positions"])]
+    signal = [position_rms(xr, ref["start"]) for xr in ref["positions"]]
+    worst = max(per_frame)
+    return {"position_rms_m": worst, "position_rms_per_frame_m": per_frame,
+            "position_rms_over_spacing": worst / spacing,
+            "position_rms_over_motion": worst / max(max(signal), 1e-30)}
+
+
+FRACTURE_MEASURES = {
+    "broken_bonds_l1": "broken-bond count at the frame ends: L1 of the difference / L1 of the reference",
+    "fragment_w1_log10": "element-weighted fragment size distribution: Wasserstein-1 distance of "
+                         "log10 size, decades",
+    "debris_mass_rel": "debris mass at the end, relative",
+    "dust_mass_rel": "dust mass made (injected into the grid) at the end, relative",
+    "ball_m": "ball centre at the end, m",
+    "centre_of_mass_m": "centre of mass of the live elements at the end, m",
+}
+
+
+def fracture_errors(run, ref) -> dict:
+    return {
+        "broken_bonds_l1": curve_distance(run["broken"], ref["broken"]),
+        "fragment_w1_log10": size_distance(run["fragment_sizes"], ref["fragment_sizes"]),
+        "debris_mass_rel": relative_error(run["debris_mass"], ref["debris_mass"]),
+        "dust_mass_rel": relative_error(run["dust_mass"], ref["dust_mass"]),
+        "ball_m": float(np.linalg.norm(run["ball"] - ref["ball"])),
+        "centre_of_mass_m": float(np.linalg.norm(run["centre_of_mass"] - ref["centre_of_mass"])),
+    }
+
+
+def observed(run) -> dict:
+    """The fracture run's own figures at its end (what the errors compare)."""
+    size, elements = np.unique(np.asarray(run["fragment_sizes"]), return_counts=True)
+    per_fragment = np.repeat(size, elements // size)  # a fragment of n elements appears n times
+    return {"broken_bonds": run["broken"][-1], "elements_crushed": run["elements_crushed"],
+            "debris_mass_kg": run["debris_mass"], "dust_mass_kg": run["dust_mass"],
+            "fragments": int(len(per_fragment)), "largest_fragment": int(per_fragment.max(initial=0)),
+            "median_fragment_elements": weighted_median_size(per_fragment),
+            "ball_m": [float(c) for c in run["ball"]],
+            "centre_of_mass_m": [float(c) for c in run["centre_of_mass"]]}
+
+
+# ----------------------------------------------------------------------------- the world's knobs
+@contextlib.contextmanager
+def unbreakable(world):
+    """Bond limits (and crush thresholds) raised far out of reach, as World.settle does."""
+    limits = world.limit.to_numpy()
+    world.limit.from_numpy(limits * UNBREAKABLE)
+    crush = world.crush_threshold.to_numpy() if world.crushing else None
+    if crush is not None:
+        world.crush_threshold.from_numpy(crush * UNBREAKABLE)
+    try:
+        yield world
+    finally:
+        world.limit.from_numpy(limits)
+        if crush is not None:
+            world.crush_threshold.from_numpy(crush)
+
+
+@contextlib.contextmanager
+def stiffness_scaled(world, scale: float, resettle=None):
+    """The world as if built with Young's modulus times `scale`: bond stiffness times s,
+    bond damping times sqrt(s) (same damping ratio), contact stiffness through the material's
+    E, the stable substep over sqrt(s) (every stiffness in the Gershgorin bound scales with
+    E, and so does every damping rate). `resettle()`, if given, settles it again from the unstressed packing (a softer wall
+    sags more); everything is restored on exit. No recompilation."""
+    saved = {"material": world.material, "dt_max": world.dt_max, "dt_limit": world.dt_limit,
+             "omega_max": world.omega_max, "gamma_max": world.gamma_max,
+             "stiffness": world.stiffness.to_numpy(),
+             "damping": world.damping.to_numpy(), "u": world.initial["u"].copy(),
+             "q": world.initial["q"].copy()}
+    s = float(scale)
+    world.material = dataclasses.replace(saved["material"],
+                                         youngs_modulus=saved["material"].youngs_modulus * s)
+    world.stiffness.from_numpy((saved["stiffness"] * s).astype(np.float32))
+    world.damping.from_numpy((saved["damping"] * np.sqrt(s)).astype(np.float32))
+    world.omega_max = saved["omega_max"] * np.sqrt(s)
+    world.gamma_max = saved["gamma_max"] * np.sqrt(s)
+    world.dt_limit = saved["dt_limit"] / np.sqrt(s)
+    world.dt_max = saved["dt_max"] / np.sqrt(s)
+    world.set_parameters()
+    try:
+        if resettle is not None:
+            world.set_initial(np.zeros_like(saved["u"]), np.tile(np.float32([1, 0, 0, 0]), (world.n_elements, 1)))
+            resettle()
+        yield world
+    finally:
+        for name in ("material", "dt_max", "dt_limit", "omega_max", "gamma_max"):
+            setattr(world, name, saved[name])
+        world.stiffness.from_numpy(saved["stiffness"])
+        world.damping.from_numpy(saved["damping"])
+        world.set_parameters()
+        world.set_initial(saved["u"], saved["q"])
+
+
+def ball_at_contact(world, projectile, gap: float = BALL_GAP):
+    """The projectile moved along its ballistic path (gravity only) until it is `gap` m from
+    the nearest element of the world's rest state, thrown at t = 0 from there."""
+    x = world.rest_position.to_numpy().astype(np.float64) + world.initial["u"]
+    r = world.radius.to_numpy().astype(np.float64)
+    g = np.asarray(world.solver.gravity, np.float64)
+    p0, v0 = np.asarray(projectile.position, np.float64), np.asarray(projectile.velocity, np.float64)
+    speed = max(float(np.linalg.norm(v0)), 1e-6)
+
+    def clearance(t):
+        c = p0 + v0 * t + 0.5 * g * t * t
+        return float((np.linalg.norm(x - c, axis=1) - r).min()) - projectile.radius - gap
+
+    if clearance(0.0) <= 0.0:
+        raise ValueError("the projectile starts within the gap of the body")
+    step, t = 0.5 * gap / speed, 0.0
+    while clearance(t + step) > 0.0:
+        t += step
+        if t > 10.0:
+            raise ValueError("the projectile never reaches the body")
+    lo, hi = t, t + step
+    for _ in range(50):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if clearance(mid) > 0.0 else (lo, mid)
+    return dataclasses.replace(projectile, position=tuple(map(float, p0 + v0 * lo + 0.5 * g * lo * lo)),
+                               velocity=tuple(map(float, v0 + g * lo)), time=0.0)
+
+
+def run_frames(sim, frames: int, ball=None, positions: bool = False, outcome: bool = False,
+               frame_dt: float = FRAME_DT, dt_max: float | None = None) -> dict:
+    """Reset the simulation (its dust too), schedule `ball` at t = 0 (nothing else), and run
+    `frames` frames of Simulation.step_frame in substeps of at most dt_max (default: the
+    world's own). Per frame: ms (sim + dust), ms_sim, broken bonds at its end (and the element
+    positions with `positions`); with `outcome`, the final aggregates."""
+    world = sim.world
+    sim.set_projectiles(() if ball is None else (ball,))
+    sim.reset()
+    out = {"ms": [], "ms_sim": [], "broken": [], "positions": [],
+           "start": world.state()["x"] if positions else None}
+    for _ in range(frames):
+        step = sim.step_frame(frame_dt, dt_max=dt_max)
+        out["ms"].append(step.ms_sim + step.ms_dust)
+        out["ms_sim"].append(step.ms_sim)
+        out["broken"].append(int(world.broken_count.to_numpy().sum()))
+        if positions:
+            out["positions"].append(world.state()["x"])
+    out["substeps_per_frame"], out["dt"] = world.substeps_for(frame_dt, dt_max)
+    if outcome:
+        dust = sim.dust
+        state, stats = world.state(), world.stats()
+        alive = world.alive.to_numpy().astype(bool)
+        mass = world.mass.to_numpy().astype(np.float64) * alive
+        out.update(
+            fragment_sizes=fragment_sizes(world.bond_pair.to_numpy()[:world.n_bonds],
+                                          state["bond_state"] == 0, alive),
+            debris_mass=stats.mass_debris,
+            dust_mass=dust.mass_balance()["injected"] if dust is not None else stats.mass_dust,
+            ball=state["proj_x"][0].astype(np.float64) if ball is not None else np.zeros(3),
+            centre_of_mass=(state["x"] * mass[:, None]).sum(0) / mass.sum(),
+            elements_crushed=stats.elements_crushed)
+    return out
