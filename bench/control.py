@@ -14,6 +14,10 @@ import time
 
 from bench import ensure_taichi, machine_name, note
 from bench.report import RESULTS, now, pyplot, save_figure, write_results
+from scenes import get_scene
+from scenes.statue import SCENE, ball
+from ti_sim.build import build_simulation
+from ti_sim.control import trial
 
 SPEEDS = (4.0, 8.0, 16.0, 24.0)
 MODES = ("hierarchy", "flat")
@@ -24,7 +28,6 @@ DURATION = 0.4
 
 def measure(built, projectile, mode):
     """One trial (ti_sim.control.trial) as a result row."""
-    from ti_sim.control import trial
     started = time.perf_counter()
     r = trial(built.world, built.control, dataclasses.replace(projectile, time=0.0), mode, DURATION)
     speed = float(sum(v * v for v in projectile.velocity) ** 0.5)
@@ -44,9 +47,6 @@ def measure(built, projectile, mode):
 
 def run(args=None):
     arch = ensure_taichi()
-    from scenes import get_scene
-    from scenes.statue import SCENE, ball
-    from ti_sim.build import build_simulation
     built = build_simulation(SCENE)
     rows = [measure(built, ball(speed), mode) for mode in MODES for speed in SPEEDS]
     wall = build_simulation(get_scene("wall"))

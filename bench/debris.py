@@ -4,25 +4,25 @@ A wall packing with crushing on; the pool is filled with N pieces flying above t
 (awake) or resting on the ground (asleep), and the debris stage alone is timed, interleaved
 with an empty-pool run of the same stage so the fixed launch cost is measured beside it.
 """
+import dataclasses
 import statistics
 import time
 
 import numpy as np
+import taichi as ti
 
 from bench import machine_name, note
 from bench.report import now, write_results
+from scenes import get_scene
+from ti_sim import world as worldlib
+from ti_sim.build import build_simulation
+from ti_sim.config import CrushConfig
 
 SIZES = (10_000, 50_000, 200_000)
 STEPS = 20
 
 
 def run(args) -> int:
-    import taichi as ti
-    from scenes import get_scene
-    from ti_sim import world as worldlib
-    from ti_sim.build import build_simulation
-    from ti_sim.config import CrushConfig
-    import dataclasses
     scene = dataclasses.replace(get_scene("wall"), crush=CrushConfig(enabled=True, debris_capacity=max(SIZES)))
     world = build_simulation(scene, with_pieces=False).world
     pool = world.debris

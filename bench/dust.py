@@ -14,9 +14,12 @@ import statistics
 import time
 
 import numpy as np
+import taichi as ti
 
 from bench import ensure_taichi, machine_name, note
 from bench.report import RESULTS, now, pyplot, save_figure, write_results
+from ti_sim.config import DustConfig
+from ti_sim.dust import DustGrid
 RESOLUTIONS = (32, 64, 128)
 FRAMES = {32: 20, 64: 8, 128: 3}
 WARMUP_FRAMES = 2
@@ -30,7 +33,6 @@ DT = 1.0 / 60.0
 
 
 def source_kernel():
-    import taichi as ti
 
     @ti.kernel
     def puff(grid: ti.template(), mass: ti.f32):
@@ -39,9 +41,6 @@ def source_kernel():
 
 
 def time_frames(resolution: int, solver: str, puff) -> dict:
-    import taichi as ti
-    from ti_sim.config import DustConfig
-    from ti_sim.dust import DustGrid
     grid = DustGrid(DustConfig(resolution=resolution, pressure_solver=solver), LOWER, UPPER)
     times = []
     for frame in range(WARMUP_FRAMES + FRAMES[resolution]):
@@ -72,9 +71,6 @@ def workload_fields(grid):
 
 
 def residual_rows() -> list:
-    import taichi as ti
-    from ti_sim.config import DustConfig
-    from ti_sim.dust import DustGrid
     grid = DustGrid(DustConfig(resolution=RESIDUAL_RESOLUTION), LOWER, UPPER)
     rows = []
     for field_name, field in workload_fields(grid).items():
