@@ -1,4 +1,4 @@
-"""Which Taichi backend runs the program: the one place that calls ti.init."""
+"""Which Taichi backend the command line and the benchmarks run on (ti.init with fallbacks)."""
 import os
 import sys
 

@@ -26,9 +26,10 @@ INF_DEPTH_BITS = int(np.array([INF_DEPTH], dtype=np.float32).view(np.int32)[0])
 
 DEPTH_MATCH_ULPS = 16
 
-MODE_SHADOW = 0  # orthographic light-space depth into the shadow map
+MODE_SHADOW = 0  # orthographic light-space depth into the key light's shadow map
 MODE_DEPTH = 1   # camera depth via atomic_min
 MODE_ID = 2      # triangle id where depth equals the stored minimum
+MODE_SPOT = 3    # perspective light depth into a Spotlight's shadow map, both windings
 
 KIND_SKY, KIND_TRIANGLE, KIND_SPHERE, KIND_GROUND = 0, 1, 2, 3
 
@@ -94,6 +95,238 @@ def _covers(e, top_left):
     return (e > 0.0) | ((e == 0.0) & top_left)
 
 
+@ti.func
+def _clip_near(inside, outside, near):
+    s = (near - inside.z) / (outside.z - inside.z)
+    q = inside + s * (outside - inside)
+    q.z = near
+    return q
+
+
+@ti.func
+def perspective_poly(view: ti.template(), p0, p1, p2):
+    """Triangle p0 p1 p2 seen from a perspective `view` (its `_to_view(p)` gives view-space
+    x, y and depth z, `_view_to_screen(q)` pixel x, y and 1/z, `_near()` the near plane):
+    returns (poly, n_sub), the up to two screen triangles (x, y, 1/z) of poly rows 0-2 and
+    3-5 that remain after clipping at the near plane (one triangle can become a quad)."""
+    poly = ti.Matrix.zero(ti.f32, 6, 3)
+    n_sub = 0
+    qs = [view._to_view(p0), view._to_view(p1), view._to_view(p2)]
+    near = view._near()
+    ins = [qs[0].z >= near, qs[1].z >= near, qs[2].z >= near]
+    n_in = ti.cast(ins[0], ti.i32) + ti.cast(ins[1], ti.i32) + ti.cast(ins[2], ti.i32)
+    if n_in == 3:
+        s0, s1, s2 = view._view_to_screen(qs[0]), view._view_to_screen(qs[1]), \
+            view._view_to_screen(qs[2])
+        for k in ti.static(range(3)):
+            poly[0, k], poly[1, k], poly[2, k] = s0[k], s1[k], s2[k]
+        n_sub = 1
+    elif n_in > 0:
+        # Rotate so the clipped pattern starts at vertex a; keeps winding.
+        for r in ti.static(range(3)):
+            a, b, c = qs[r], qs[(r + 1) % 3], qs[(r + 2) % 3]
+            ia, ib, ic = ins[r], ins[(r + 1) % 3], ins[(r + 2) % 3]
+            if n_in == 1 and ia:
+                sa = view._view_to_screen(a)
+                sab = view._view_to_screen(_clip_near(a, b, near))
+                sac = view._view_to_screen(_clip_near(a, c, near))
+                for k in ti.static(range(3)):
+                    poly[0, k], poly[1, k], poly[2, k] = sa[k], sab[k], sac[k]
+                n_sub = 1
+            if n_in == 2 and ia and ib and not ic:
+                sa = view._view_to_screen(a)
+                sb = view._view_to_screen(b)
+                sbc = view._view_to_screen(_clip_near(b, c, near))
+                sac = view._view_to_screen(_clip_near(a, c, near))
+                for k in ti.static(range(3)):
+                    poly[0, k], poly[1, k], poly[2, k] = sa[k], sb[k], sbc[k]
+                    poly[3, k], poly[4, k], poly[5, k] = sa[k], sbc[k], sac[k]
+                n_sub = 2
+    return poly, n_sub
+
+
+@ti.data_oriented
+class TriangleRaster:
+    """The triangle rasterizer of every depth and id pass: the camera's depth and triangle
+    ids and the key light's shadow map (Rasterizer), and a spotlight's shadow map (Spotlight).
+
+    A pass draws into a `target` (a ti.template argument) that says, for its `mode`, how
+    big its image is (`_pass_res(mode)`: a Python (width, height)), where triangle t lands
+    (`@ti.func _project(vertices, triangles, t, mode)` -> (poly, n_sub) as perspective_poly
+    returns), and what a covered pixel stores (`@ti.func _store(px, py, w, t, mode)`, w the
+    interpolated third coordinate). Triangles are counter-clockwise on screen when front
+    facing; back faces are culled except in MODE_SPOT, which draws both windings. Coverage
+    is the top-left rule at pixel centres, so triangles sharing an edge never both or
+    neither claim a pixel on it.
+
+    A binning pass queues one work item per (triangle, TILE x TILE tile of its bounding
+    box); one thread per tile row tests its pixels unrolled. When the queue is full, the
+    triangles that did not fit are drawn in further rounds (`rasterize(..., retry=True)`),
+    or skipped and counted in `skipped` (retry=False). Counters (0-D fields): `reserved`
+    (items asked for, bounded near the capacity), `written` (end of the items that fit),
+    `skipped` (triangles deferred or skipped in the last round), `drawn` (triangles binned
+    by MODE_DEPTH passes since the caller last cleared it)."""
+
+    def __init__(self, max_triangles, queue_capacity):
+        self.max_triangles = int(max_triangles)
+        self.queue_capacity = int(queue_capacity)
+        self._item_triangle = ti.field(ti.i32, shape=self.queue_capacity)
+        self._item_origin = ti.field(ti.i32, shape=self.queue_capacity)
+        self.reserved = ti.field(ti.i32, shape=())
+        self.written = ti.field(ti.i32, shape=())
+        self.skipped = ti.field(ti.i32, shape=())
+        self.drawn = ti.field(ti.i32, shape=())
+        # Per-triangle setup computed while binning, read by every pixel thread.
+        self._tri_poly = ti.Vector.field(3, ti.f32, shape=(self.max_triangles, 6))
+        self._tri_mask = ti.field(ti.i32, shape=self.max_triangles)
+        self._tri_bbox = ti.Vector.field(4, ti.i32, shape=self.max_triangles)
+        self._deferred_in = ti.field(ti.i32, shape=self.max_triangles)
+        self._deferred_out = ti.field(ti.i32, shape=self.max_triangles)
+
+    def rasterize(self, target, vertices, triangles, tri_material, n_triangles, mode, retry=True):
+        """Bin + raster the triangles with material != 0 among the first n_triangles, in
+        rounds until every one fit in the work queue (retry), or in one round. Returns True
+        when one round held them all (the queue can then be reused: raster(target, mode))."""
+        n_candidates = n_triangles
+        first_round = 1
+        while n_candidates > 0:
+            self._bin(target, vertices, triangles, tri_material, n_candidates, first_round, mode)
+            self.raster(target, mode)
+            deferred = int(self.skipped[None])
+            if deferred == 0:
+                return first_round == 1
+            if not retry:
+                return False
+            self._take_deferred(deferred)
+            n_candidates = deferred
+            first_round = 0
+        return True
+
+    @ti.func
+    def _setup(self, target: ti.template(), vertices, triangles, t, mode: ti.template()):
+        """Project triangle t; returns (mask, poly, bbox).
+
+        poly rows 0-2 and 3-5 are up to two screen triangles (x, y, w) -- near
+        clipping can turn one triangle into a quad; mask bit s says whether
+        sub-triangle s is drawn; bbox is the clamped pixel range (x0,y0,x1,y1).
+        """
+        poly, n_sub = target._project(vertices, triangles, t, mode)
+        dim_x = ti.static(target._pass_res(mode)[0])
+        dim_y = ti.static(target._pass_res(mode)[1])
+        mask = 0
+        lo_x, lo_y, hi_x, hi_y = 1e30, 1e30, -1e30, -1e30
+        for s in ti.static(range(2)):
+            if s < n_sub:
+                r0, r1, r2 = 3 * s, 3 * s + 1, 3 * s + 2
+                area = (poly[r1, 0] - poly[r0, 0]) * (poly[r2, 1] - poly[r0, 1]) - \
+                       (poly[r1, 1] - poly[r0, 1]) * (poly[r2, 0] - poly[r0, 0])
+                if ti.static(mode == MODE_SPOT):
+                    # Shadows come from both sides of a surface: a clockwise triangle is
+                    # drawn with its winding turned.
+                    if area < 0.0:
+                        for k in ti.static(range(3)):
+                            poly[r1, k], poly[r2, k] = poly[r2, k], poly[r1, k]
+                        area = -area
+                # Back faces (clockwise on screen) are culled here; in the key light's pass that
+                # keeps the faces towards the light (right x up = -forward), which is exact for
+                # closed pieces: a light ray enters every solid through a face towards it.
+                if area > 0.0:
+                    mask |= 1 << s
+                    for r in ti.static(range(3)):
+                        lo_x = ti.min(lo_x, poly[r0 + r, 0])
+                        hi_x = ti.max(hi_x, poly[r0 + r, 0])
+                        lo_y = ti.min(lo_y, poly[r0 + r, 1])
+                        hi_y = ti.max(hi_y, poly[r0 + r, 1])
+        # Pixel i is a candidate when its centre i + 0.5 lies inside the bound;
+        # clamp in float first so huge near-plane coordinates cannot overflow int32.
+        x0 = ti.cast(ti.ceil(ti.min(ti.max(lo_x - 0.5, -1.0), dim_x + 1.0)), ti.i32)
+        y0 = ti.cast(ti.ceil(ti.min(ti.max(lo_y - 0.5, -1.0), dim_y + 1.0)), ti.i32)
+        x1 = ti.cast(ti.floor(ti.min(ti.max(hi_x - 0.5, -1.0), dim_x + 1.0)), ti.i32)
+        y1 = ti.cast(ti.floor(ti.min(ti.max(hi_y - 0.5, -1.0), dim_y + 1.0)), ti.i32)
+        bbox = ti.Vector([ti.max(x0, 0), ti.max(y0, 0), ti.min(x1, dim_x - 1), ti.min(y1, dim_y - 1)])
+        return mask, poly, bbox
+
+    @ti.kernel
+    def _bin(self, target: ti.template(), vertices: ti.template(), triangles: ti.template(),
+             tri_material: ti.template(), n_candidates: ti.i32, first_round: ti.i32,
+             mode: ti.template()):
+        self.reserved[None] = 0
+        self.written[None] = 0
+        self.skipped[None] = 0
+        for k in range(n_candidates):
+            t = k
+            if first_round == 0:
+                t = self._deferred_in[k]
+            if tri_material[t] != 0:
+                mask, poly, bbox = self._setup(target, vertices, triangles, t, mode)
+                for r in ti.static(range(6)):
+                    self._tri_poly[t, r] = ti.Vector([poly[r, 0], poly[r, 1], poly[r, 2]])
+                self._tri_mask[t] = mask
+                self._tri_bbox[t] = bbox
+                if mask != 0 and bbox[0] <= bbox[2] and bbox[1] <= bbox[3]:
+                    n_x = (bbox[2] - bbox[0]) // TILE + 1
+                    n_y = (bbox[3] - bbox[1]) // TILE + 1
+                    n = n_x * n_y
+                    slot = self.queue_capacity
+                    if self.reserved[None] <= self.queue_capacity:  # keeps the counter bounded
+                        slot = ti.atomic_add(self.reserved[None], n)
+                    if slot + n <= self.queue_capacity:
+                        for j in range(n):
+                            ox = bbox[0] + (j % n_x) * TILE
+                            oy = bbox[1] + (j // n_x) * TILE
+                            self._item_triangle[slot + j] = t
+                            self._item_origin[slot + j] = ox + oy * ORIGIN_STRIDE
+                        # Successful reservations form the prefix [0, written).
+                        ti.atomic_max(self.written[None], slot + n)
+                        if ti.static(mode == MODE_DEPTH):
+                            ti.atomic_add(self.drawn[None], 1)
+                    else:
+                        # Queue full: retry this triangle in another round (or skip it).
+                        self._deferred_out[ti.atomic_add(self.skipped[None], 1)] = t
+
+    @ti.kernel
+    def _take_deferred(self, n: ti.i32):
+        for k in range(n):
+            self._deferred_in[k] = self._deferred_out[k]
+
+    @ti.func
+    def _raster_pixel(self, target: ti.template(), t, s: ti.template(), px, py, mode: ti.template()):
+        a = self._tri_poly[t, 3 * s]
+        b = self._tri_poly[t, 3 * s + 1]
+        c = self._tri_poly[t, 3 * s + 2]
+        fx = px + 0.5
+        fy = py + 0.5
+        # Each weight belongs to the vertex opposite its edge.
+        ea = _edge(b.x, b.y, c.x, c.y, fx, fy)
+        eb = _edge(c.x, c.y, a.x, a.y, fx, fy)
+        ec = _edge(a.x, a.y, b.x, b.y, fx, fy)
+        if _covers(ea, _is_top_left(b.x, b.y, c.x, c.y)) & \
+                _covers(eb, _is_top_left(c.x, c.y, a.x, a.y)) & \
+                _covers(ec, _is_top_left(a.x, a.y, b.x, b.y)):
+            total = ea + eb + ec
+            if total > 0.0:
+                w = (ea * a.z + eb * b.z + ec * c.z) / total
+                target._store(px, py, w, t, mode)
+
+    @ti.kernel
+    def raster(self, target: ti.template(), mode: ti.template()):
+        """Draw the queued items into `target` (one thread per tile row, its pixels unrolled)."""
+        for i, row in ti.ndrange(self.written[None], TILE):
+            t = self._item_triangle[i]
+            origin = self._item_origin[i]
+            bbox = self._tri_bbox[t]
+            ox = origin % ORIGIN_STRIDE
+            py = origin // ORIGIN_STRIDE + row
+            if py <= bbox[3]:
+                mask = self._tri_mask[t]
+                for dx in ti.static(range(TILE)):
+                    px = ox + dx
+                    if px <= bbox[2]:
+                        for s in ti.static(range(2)):
+                            if (mask >> s) & 1:
+                                self._raster_pixel(target, t, s, px, py, mode)
+
+
 @ti.data_oriented
 class Rasterizer:
     """Renders triangles (visibility buffer), spheres, ground and sky.
@@ -135,19 +368,8 @@ class Rasterizer:
         # least that so every binning round makes progress.
         tiles_main = (-(-iw // TILE)) * (-(-ih // TILE))
         tiles_shadow = (-(-self.shadow_res // TILE)) ** 2
-        self.queue_capacity = max(4 * self.max_triangles, 2 * max(tiles_main, tiles_shadow))
-        self._item_triangle = ti.field(ti.i32, shape=self.queue_capacity)
-        self._item_origin = ti.field(ti.i32, shape=self.queue_capacity)
-        self._n_reserved = ti.field(ti.i32, shape=())
-        self._n_written = ti.field(ti.i32, shape=())
-        self._n_deferred = ti.field(ti.i32, shape=())
-        self._n_drawn = ti.field(ti.i32, shape=())
-        # Per-triangle setup computed while binning, read by every pixel thread.
-        self._tri_poly = ti.Vector.field(3, ti.f32, shape=(self.max_triangles, 6))
-        self._tri_mask = ti.field(ti.i32, shape=self.max_triangles)
-        self._tri_bbox = ti.Vector.field(4, ti.i32, shape=self.max_triangles)
-        self._deferred_in = ti.field(ti.i32, shape=self.max_triangles)
-        self._deferred_out = ti.field(ti.i32, shape=self.max_triangles)
+        self._triangles = TriangleRaster(
+            self.max_triangles, max(4 * self.max_triangles, 2 * max(tiles_main, tiles_shadow)))
 
         vec3 = lambda: ti.Vector.field(3, ti.f32, shape=())  # noqa: E731
         self._cam_eye, self._cam_forward, self._cam_right, self._cam_up = vec3(), vec3(), vec3(), vec3()
@@ -227,7 +449,7 @@ class Rasterizer:
 
     def triangles_drawn(self):
         """Triangles that survived culling/clipping and were rasterized last frame."""
-        return int(self._n_drawn[None])
+        return int(self._triangles.drawn[None])
 
     # --------------------------------------------------------------- projection
     @ti.func
@@ -255,21 +477,17 @@ class Rasterizer:
         return ti.Vector([sx, sy, ti.max(depth, 0.0)])
 
     @ti.func
-    def _clip_near(self, inside, outside):
-        near = self._cam_near[None]
-        s = (near - inside.z) / (outside.z - inside.z)
-        q = inside + s * (outside - inside)
-        q.z = near
-        return q
+    def _near(self):
+        return self._cam_near[None]
+
+    # ------------------------------------------------------- TriangleRaster's target
+    def _pass_res(self, mode):
+        return (self.shadow_res, self.shadow_res) if mode == MODE_SHADOW else self.internal_res
 
     @ti.func
-    def _setup(self, vertices, triangles, t, mode: ti.template()):
-        """Project triangle t; returns (mask, poly, bbox).
-
-        poly rows 0-2 and 3-5 are up to two screen triangles (x, y, w) -- near
-        clipping can turn one triangle into a quad; mask bit s says whether
-        sub-triangle s is drawn; bbox is the clamped pixel range (x0,y0,x1,y1).
-        """
+    def _project(self, vertices, triangles, t, mode: ti.template()):
+        """Triangle t in the key light's shadow map (MODE_SHADOW, orthographic) or on the
+        camera's samples (near-clipped)."""
         tri = triangles[t]
         p0 = vertices[tri[0]]
         p1 = vertices[tri[1]]
@@ -282,65 +500,24 @@ class Rasterizer:
                 poly[0, k], poly[1, k], poly[2, k] = s0[k], s1[k], s2[k]
             n_sub = 1
         else:
-            qs = [self._to_view(p0), self._to_view(p1), self._to_view(p2)]
-            near = self._cam_near[None]
-            ins = [qs[0].z >= near, qs[1].z >= near, qs[2].z >= near]
-            n_in = ti.cast(ins[0], ti.i32) + ti.cast(ins[1], ti.i32) + ti.cast(ins[2], ti.i32)
-            if n_in == 3:
-                s0, s1, s2 = self._view_to_screen(qs[0]), self._view_to_screen(qs[1]), \
-                    self._view_to_screen(qs[2])
-                for k in ti.static(range(3)):
-                    poly[0, k], poly[1, k], poly[2, k] = s0[k], s1[k], s2[k]
-                n_sub = 1
-            elif n_in > 0:
-                # Rotate so the clipped pattern starts at vertex a; keeps winding.
-                for r in ti.static(range(3)):
-                    a, b, c = qs[r], qs[(r + 1) % 3], qs[(r + 2) % 3]
-                    ia, ib, ic = ins[r], ins[(r + 1) % 3], ins[(r + 2) % 3]
-                    if n_in == 1 and ia:
-                        sa = self._view_to_screen(a)
-                        sab = self._view_to_screen(self._clip_near(a, b))
-                        sac = self._view_to_screen(self._clip_near(a, c))
-                        for k in ti.static(range(3)):
-                            poly[0, k], poly[1, k], poly[2, k] = sa[k], sab[k], sac[k]
-                        n_sub = 1
-                    if n_in == 2 and ia and ib and not ic:
-                        sa = self._view_to_screen(a)
-                        sb = self._view_to_screen(b)
-                        sbc = self._view_to_screen(self._clip_near(b, c))
-                        sac = self._view_to_screen(self._clip_near(a, c))
-                        for k in ti.static(range(3)):
-                            poly[0, k], poly[1, k], poly[2, k] = sa[k], sb[k], sbc[k]
-                            poly[3, k], poly[4, k], poly[5, k] = sa[k], sbc[k], sac[k]
-                        n_sub = 2
+            poly, n_sub = perspective_poly(self, p0, p1, p2)
+        return poly, n_sub
 
-        dim_x = ti.static(self.shadow_res if mode == MODE_SHADOW else self.internal_res[0])
-        dim_y = ti.static(self.shadow_res if mode == MODE_SHADOW else self.internal_res[1])
-        mask = 0
-        lo_x, lo_y, hi_x, hi_y = 1e30, 1e30, -1e30, -1e30
-        for s in ti.static(range(2)):
-            if s < n_sub:
-                r0, r1, r2 = 3 * s, 3 * s + 1, 3 * s + 2
-                area = (poly[r1, 0] - poly[r0, 0]) * (poly[r2, 1] - poly[r0, 1]) - \
-                       (poly[r1, 1] - poly[r0, 1]) * (poly[r2, 0] - poly[r0, 0])
-                # Back faces (clockwise on screen) are culled here; in the shadow pass that
-                # keeps the faces towards the light (right x up = -forward), which is exact for
-                # closed pieces: a light ray enters every solid through a face towards it.
-                if area > 0.0:
-                    mask |= 1 << s
-                    for r in ti.static(range(3)):
-                        lo_x = ti.min(lo_x, poly[r0 + r, 0])
-                        hi_x = ti.max(hi_x, poly[r0 + r, 0])
-                        lo_y = ti.min(lo_y, poly[r0 + r, 1])
-                        hi_y = ti.max(hi_y, poly[r0 + r, 1])
-        # Pixel i is a candidate when its centre i + 0.5 lies inside the bound;
-        # clamp in float first so huge near-plane coordinates cannot overflow int32.
-        x0 = ti.cast(ti.ceil(ti.min(ti.max(lo_x - 0.5, -1.0), dim_x + 1.0)), ti.i32)
-        y0 = ti.cast(ti.ceil(ti.min(ti.max(lo_y - 0.5, -1.0), dim_y + 1.0)), ti.i32)
-        x1 = ti.cast(ti.floor(ti.min(ti.max(hi_x - 0.5, -1.0), dim_x + 1.0)), ti.i32)
-        y1 = ti.cast(ti.floor(ti.min(ti.max(hi_y - 0.5, -1.0), dim_y + 1.0)), ti.i32)
-        bbox = ti.Vector([ti.max(x0, 0), ti.max(y0, 0), ti.min(x1, dim_x - 1), ti.min(y1, dim_y - 1)])
-        return mask, poly, bbox
+    @ti.func
+    def _store(self, px, py, w, t, mode: ti.template()):
+        if ti.static(mode == MODE_SHADOW):
+            ti.atomic_min(self._shadow_bits[px, py], ti.bit_cast(w, ti.i32))
+        else:
+            bits = ti.bit_cast(1.0 / w, ti.i32)
+            if ti.static(mode == MODE_DEPTH):
+                ti.atomic_min(self._depth_bits[px, py], bits)
+            else:
+                # The depth pass is a different kernel, and the compiler may
+                # evaluate the same expression with different rounding there
+                # (fused multiply-add, fast reciprocal), so match within a few
+                # ULPs. Ties: the larger id wins, independent of thread order.
+                if ti.abs(bits - self._depth_bits[px, py]) <= DEPTH_MATCH_ULPS:
+                    ti.atomic_max(self.visibility[px, py], t)
 
     # ------------------------------------------------------------------ kernels
     @ti.kernel
@@ -352,7 +529,7 @@ class Rasterizer:
         self._cam_up[None] = up
         self._cam_tan[None] = ti.Vector([tan_x, tan_y])
         self._cam_near[None] = near
-        self._n_drawn[None] = 0
+        self._triangles.drawn[None] = 0
         for x, y in self._depth_bits:
             self._depth_bits[x, y] = INF_DEPTH_BITS
             self.visibility[x, y] = -1
@@ -385,97 +562,6 @@ class Rasterizer:
                 if d2 < c[3] * c[3]:
                     best = ti.min(best, ti.max(c[2] - ti.sqrt(c[3] * c[3] - d2), 0.0))
             self._shadow_bits[i, j] = ti.bit_cast(ti.f32(best), ti.i32)
-
-    @ti.kernel
-    def _bin(self, vertices: ti.template(), triangles: ti.template(), tri_material: ti.template(),
-             n_candidates: ti.i32, first_round: ti.i32, mode: ti.template()):
-        self._n_reserved[None] = 0
-        self._n_written[None] = 0
-        self._n_deferred[None] = 0
-        for k in range(n_candidates):
-            t = k
-            if first_round == 0:
-                t = self._deferred_in[k]
-            if tri_material[t] != 0:
-                mask, poly, bbox = self._setup(vertices, triangles, t, mode)
-                for r in ti.static(range(6)):
-                    self._tri_poly[t, r] = ti.Vector([poly[r, 0], poly[r, 1], poly[r, 2]])
-                self._tri_mask[t] = mask
-                self._tri_bbox[t] = bbox
-                if mask != 0 and bbox[0] <= bbox[2] and bbox[1] <= bbox[3]:
-                    n_x = (bbox[2] - bbox[0]) // TILE + 1
-                    n_y = (bbox[3] - bbox[1]) // TILE + 1
-                    n = n_x * n_y
-                    slot = self.queue_capacity
-                    if self._n_reserved[None] < self.queue_capacity:  # keeps the counter bounded
-                        slot = ti.atomic_add(self._n_reserved[None], n)
-                    if slot + n <= self.queue_capacity:
-                        for j in range(n):
-                            ox = bbox[0] + (j % n_x) * TILE
-                            oy = bbox[1] + (j // n_x) * TILE
-                            self._item_triangle[slot + j] = t
-                            self._item_origin[slot + j] = ox + oy * ORIGIN_STRIDE
-                        # Successful reservations form the prefix [0, n_written).
-                        ti.atomic_max(self._n_written[None], slot + n)
-                        if ti.static(mode == MODE_DEPTH):
-                            ti.atomic_add(self._n_drawn[None], 1)
-                    else:
-                        # Queue full: retry this triangle in another round.
-                        self._deferred_out[ti.atomic_add(self._n_deferred[None], 1)] = t
-
-    @ti.kernel
-    def _take_deferred(self, n: ti.i32):
-        for k in range(n):
-            self._deferred_in[k] = self._deferred_out[k]
-
-    @ti.func
-    def _raster_pixel(self, t, s: ti.template(), px, py, mode: ti.template()):
-        a = self._tri_poly[t, 3 * s]
-        b = self._tri_poly[t, 3 * s + 1]
-        c = self._tri_poly[t, 3 * s + 2]
-        fx = px + 0.5
-        fy = py + 0.5
-        # Each weight belongs to the vertex opposite its edge.
-        ea = _edge(b.x, b.y, c.x, c.y, fx, fy)
-        eb = _edge(c.x, c.y, a.x, a.y, fx, fy)
-        ec = _edge(a.x, a.y, b.x, b.y, fx, fy)
-        if _covers(ea, _is_top_left(b.x, b.y, c.x, c.y)) & \
-                _covers(eb, _is_top_left(c.x, c.y, a.x, a.y)) & \
-                _covers(ec, _is_top_left(a.x, a.y, b.x, b.y)):
-            total = ea + eb + ec
-            if total > 0.0:
-                w = (ea * a.z + eb * b.z + ec * c.z) / total
-                if ti.static(mode == MODE_SHADOW):
-                    ti.atomic_min(self._shadow_bits[px, py], ti.bit_cast(w, ti.i32))
-                else:
-                    bits = ti.bit_cast(1.0 / w, ti.i32)
-                    if ti.static(mode == MODE_DEPTH):
-                        ti.atomic_min(self._depth_bits[px, py], bits)
-                    else:
-                        # The depth pass is a different kernel, and the compiler may
-                        # evaluate the same expression with different rounding there
-                        # (fused multiply-add, fast reciprocal), so match within a few
-                        # ULPs. Ties: the larger id wins, independent of thread order.
-                        if ti.abs(bits - self._depth_bits[px, py]) <= DEPTH_MATCH_ULPS:
-                            ti.atomic_max(self.visibility[px, py], t)
-
-    @ti.kernel
-    def _raster(self, mode: ti.template()):
-        # One thread per tile row; its pixel loop is unrolled at compile time.
-        for i, row in ti.ndrange(self._n_written[None], TILE):
-            t = self._item_triangle[i]
-            origin = self._item_origin[i]
-            bbox = self._tri_bbox[t]
-            ox = origin % ORIGIN_STRIDE
-            py = origin // ORIGIN_STRIDE + row
-            if py <= bbox[3]:
-                mask = self._tri_mask[t]
-                for dx in ti.static(range(TILE)):
-                    px = ox + dx
-                    if px <= bbox[2]:
-                        for s in ti.static(range(2)):
-                            if (mask >> s) & 1:
-                                self._raster_pixel(t, s, px, py, mode)
 
     @ti.func
     def _shadow_factor(self, pos, normal, n_dot_l):
@@ -609,22 +695,6 @@ class Rasterizer:
             self.depth[x, y] = nearest
 
     # ------------------------------------------------------------------ driver
-    def _rasterize(self, vertices, triangles, tri_material, n_triangles, mode):
-        """Bin + raster in rounds until every triangle fit in the work queue.
-        Returns True when one round was enough (the queue can then be reused)."""
-        n_candidates = n_triangles
-        first_round = 1
-        while n_candidates > 0:
-            self._bin(vertices, triangles, tri_material, n_candidates, first_round, mode)
-            self._raster(mode)
-            deferred = int(self._n_deferred[None])
-            if deferred == 0:
-                return first_round == 1
-            self._take_deferred(deferred)
-            n_candidates = deferred
-            first_round = 0
-        return True
-
     def render(self, camera, vertices, triangles, tri_material, n_triangles,
                sphere_center, sphere_radius, n_spheres, spotlight=None):
         """Render one frame into `image` and `depth`.
@@ -642,14 +712,16 @@ class Rasterizer:
                           ti.math.vec3(*up), tan_x, tan_y, float(camera.near))
 
         self._clear_shadow_with_spheres(sphere_center, sphere_radius, n_spheres)
-        self._rasterize(vertices, triangles, tri_material, n_triangles, MODE_SHADOW)
+        passes = self._triangles
+        passes.rasterize(self, vertices, triangles, tri_material, n_triangles, MODE_SHADOW)
 
-        single_round = self._rasterize(vertices, triangles, tri_material, n_triangles, MODE_DEPTH)
+        single_round = passes.rasterize(self, vertices, triangles, tri_material, n_triangles,
+                                        MODE_DEPTH)
         if single_round:
             # The queue still holds exactly the depth pass's items: same coverage.
-            self._raster(MODE_ID)
+            passes.raster(self, MODE_ID)
         else:
-            self._rasterize(vertices, triangles, tri_material, n_triangles, MODE_ID)
+            passes.rasterize(self, vertices, triangles, tri_material, n_triangles, MODE_ID)
 
         self._shade(vertices, triangles, tri_material, sphere_center,
                     0 if spotlight is None else spotlight)

@@ -5,17 +5,17 @@ depth map (square, `shadow_res`^2 texels) whose half field of view is the outer 
 cone_deg + softness_deg (plus a small margin). Texel (i, j) stores the smallest *light view
 depth* z = (x - position) . forward of any opaque surface covering its centre.
 
-Rasterizer (own, depth only, read-only use of the scene's fields): `render_shadow(vertices,
-triangles, tri_material, n_triangles)` takes the same field set as Rasterizer.render
-(material 0 = skip). A setup pass projects each triangle and queues one work item per row
-and 8 texels of its clamped bounding box; one thread per item tests its texels unrolled (no
-atomics inside runtime loops: the Vulkan backend under lavapipe loses their writes). The
-pixel-centre coverage test uses both windings (shadows come from both sides); 1/z is
-interpolated linearly in screen space (perspective-correct) and the depth is stored with
-atomic_min on the float bits (positive floats order like their bits). Triangles with a vertex
-closer than `near` to the light plane are skipped (no near clipping; counted in
-`triangles_skipped`). `add_spheres(center, radius, n)` adds analytic spheres by intersecting
-every texel's ray with them (call it after render_shadow, which clears the map).
+Depth pass: `render_shadow(vertices, triangles, tri_material, n_triangles)` takes the same
+field set as Rasterizer.render (material 0 = skip) and draws it with the scene's one triangle
+rasterizer (raster.TriangleRaster, MODE_SPOT): the light is a perspective view (the camera's
+projection and near clipping at `near`), both windings are drawn (shadows come from both
+sides), 1/z is interpolated linearly in screen space (perspective-correct) and the depth is
+stored with atomic_min on the float bits (positive floats order like their bits). Its work
+queue holds QUEUE_MAP_FILLS full-map coverings plus one tile per triangle; triangles past it
+are skipped and counted in `triangles_skipped` (`items_queued`, `items_written` and
+`queue_capacity` say how full it was). `add_spheres(center, radius, n)` adds analytic spheres
+by intersecting every texel's ray with them (call it after render_shadow, which clears the
+map).
 
 Surfaces (`@ti.func irradiance(p, normal)`): I * max(n . l, 0) * visibility at p lifted
 along the normal by 1.5 texels; the rasterizer adds it, so fragments' shadows on the ground
@@ -38,15 +38,15 @@ import math
 import numpy as np
 import taichi as ti
 
+from .raster import MODE_SPOT, TILE, TriangleRaster, perspective_poly
 from .shadowmap import bilinear_lit
 
 f32, i32 = ti.f32, ti.i32
 vec3 = ti.types.vector(3, f32)
 
 FAR = 1e30
-CHUNK = 8
 QUEUE_MAP_FILLS = 8
-"""The work queue holds items for this many full-map coverings (plus 4 per triangle): a
+"""The work queue holds tiles for this many full-map coverings (plus one per triangle): a
 shattered object's pieces overlap in the light's view. Triangles past it are skipped and
 counted in `triangles_skipped`."""
 
@@ -59,11 +59,6 @@ def _unit(v):
     return v / n
 
 
-@ti.func
-def _edge(ax, ay, bx, by, px, py):
-    return (bx - ax) * (py - ay) - (by - ay) * (px - ax)
-
-
 @ti.data_oriented
 class Spotlight:
     def __init__(self, position, direction, cone_deg=25.0, softness_deg=5.0, intensity=3.0,
@@ -74,9 +69,7 @@ class Spotlight:
         self.near = float(near)
         n = self.shadow_res
         self.depth_bits = ti.field(i32, (n, n))
-        self.triangles_skipped = ti.field(i32, ())
-        self.items_queued = ti.field(i32, ())
-        self.items_written = ti.field(i32, ())   # end of the last queued range that fit
+        self._triangles = None   # the depth pass, sized by the first render_shadow
         self._pos = ti.Vector.field(3, f32, ())
         self._fwd = ti.Vector.field(3, f32, ())
         self._right = ti.Vector.field(3, f32, ())
@@ -140,12 +133,31 @@ class Spotlight:
         """Clear and rasterize the opaque triangles (material != 0) into the shadow map."""
         self._clear()
         n = int(max(0, min(int(n_triangles), triangles.shape[0])))
+        self._ensure_capacity(triangles.shape[0])
         if n > 0:
-            self._ensure_capacity(triangles.shape[0])
-            self._setup(vertices, triangles, tri_material, n)
-            # ranges are handed out in order, so every slot below items_written was written
-            # this frame (a range that did not fit only leaves stale slots above it)
-            self._raster(int(self.items_written[None]))
+            self._triangles.rasterize(self, vertices, triangles, tri_material, n, MODE_SPOT,
+                                      retry=False)
+        else:
+            self._triangles.skipped[None] = 0
+
+    @property
+    def triangles_skipped(self):
+        """Triangles the last render_shadow had no queue room for (a 0-D field)."""
+        return self._triangles.skipped
+
+    @property
+    def items_queued(self):
+        """Tiles the last render_shadow asked for (bounded just above queue_capacity)."""
+        return self._triangles.reserved
+
+    @property
+    def items_written(self):
+        """End of the queued tiles that fit."""
+        return self._triangles.written
+
+    @property
+    def queue_capacity(self):
+        return self._triangles.queue_capacity
 
     def add_spheres(self, center, radius, n_spheres):
         n = int(max(0, min(int(n_spheres), center.shape[0])))
@@ -159,96 +171,50 @@ class Spotlight:
     # ------------------------------------------------------------------ kernels
     @ti.kernel
     def _clear(self):
-        self.triangles_skipped[None] = 0
         for I in ti.grouped(self.depth_bits):
             self.depth_bits[I] = ti.bit_cast(ti.f32(FAR), i32)
 
     @ti.func
-    def _project(self, p):
+    def _to_map(self, p):
         """(texel x, texel y, light view depth z) of world point p."""
-        d = p - self._pos[None]
-        z = d.dot(self._fwd[None])
-        k = 0.5 / (ti.max(z, 1e-12) * self._params[0])
-        res = ti.static(float(self.shadow_res))
-        return vec3((0.5 + d.dot(self._right[None]) * k) * res,
-                    (0.5 + d.dot(self._up[None]) * k) * res, z)
+        q = self._to_view(p)
+        s = self._view_to_screen(vec3(q.x, q.y, ti.max(q.z, 1e-12)))
+        return vec3(s.x, s.y, q.z)
 
     def _ensure_capacity(self, n):
-        if getattr(self, "_tri_screen", None) is None or self._tri_screen.shape[0] < n:
-            self._tri_screen = ti.Vector.field(3, f32, (n, 3))  # texel x, y, light depth
-            self._tri_box = ti.Vector.field(4, i32, n)          # x0, y0, chunks per row, -
-            # every triangle's (row, chunk) items
-            self.queue_capacity = 4 * n + QUEUE_MAP_FILLS * self.shadow_res * self.shadow_res // CHUNK
-            self._item_triangle = ti.field(i32, self.queue_capacity)
-            self._item_index = ti.field(i32, self.queue_capacity)
+        if self._triangles is None or self._triangles.max_triangles < n:
+            tiles = (-(-self.shadow_res // TILE)) ** 2
+            self._triangles = TriangleRaster(n, QUEUE_MAP_FILLS * tiles + n)
 
-    @ti.kernel
-    def _setup(self, vertices: ti.template(), triangles: ti.template(),
-               tri_material: ti.template(), n: i32):
-        """Project each triangle into the map (winding made positive) and queue one work
-        item per row and CHUNK texels of its bounding box."""
-        R = ti.static(self.shadow_res)
-        near = ti.static(self.near)
-        self.items_queued[None] = 0
-        self.items_written[None] = 0
-        for t in range(n):
-            if tri_material[t] != 0:
-                tri = triangles[t]
-                a = self._project(vertices[tri[0]])
-                b = self._project(vertices[tri[1]])
-                c = self._project(vertices[tri[2]])
-                if a.z < near or b.z < near or c.z < near:
-                    ti.atomic_add(self.triangles_skipped[None], 1)
-                else:
-                    if _edge(a.x, a.y, b.x, b.y, c.x, c.y) < 0.0:
-                        a, b = b, a
-                    self._tri_screen[t, 0] = a
-                    self._tri_screen[t, 1] = b
-                    self._tri_screen[t, 2] = c
-                    lo = ti.min(a, b, c)
-                    hi = ti.max(a, b, c)
-                    x0 = ti.max(ti.cast(ti.ceil(ti.min(ti.max(lo.x - 0.5, -1.0), R + 1.0)), i32), 0)
-                    y0 = ti.max(ti.cast(ti.ceil(ti.min(ti.max(lo.y - 0.5, -1.0), R + 1.0)), i32), 0)
-                    x1 = ti.min(ti.cast(ti.floor(ti.min(ti.max(hi.x - 0.5, -1.0), R + 1.0)), i32), R - 1)
-                    y1 = ti.min(ti.cast(ti.floor(ti.min(ti.max(hi.y - 0.5, -1.0), R + 1.0)), i32), R - 1)
-                    if x1 >= x0 and y1 >= y0:
-                        chunks = (x1 - x0) // CHUNK + 1
-                        items = chunks * (y1 - y0 + 1)
-                        self._tri_box[t] = ti.Vector([x0, y0, chunks, 0])
-                        base = ti.atomic_add(self.items_queued[None], items)
-                        if base + items <= ti.static(self.queue_capacity):
-                            for k in range(items):
-                                self._item_triangle[base + k] = t
-                                self._item_index[base + k] = k
-                            ti.atomic_max(self.items_written[None], base + items)
-                        else:
-                            ti.atomic_add(self.triangles_skipped[None], 1)
+    # --------------------------------------------------- TriangleRaster's target
+    @ti.func
+    def _to_view(self, p):
+        """Light view space: (right, up, forward) components of p - position."""
+        d = p - self._pos[None]
+        return vec3(d.dot(self._right[None]), d.dot(self._up[None]), d.dot(self._fwd[None]))
 
-    @ti.kernel
-    def _raster(self, n_items: i32):
-        """One thread per queued item: CHUNK texels of one row of one triangle, unrolled (an
-        atomic in a runtime loop loses writes on the Vulkan backend under lavapipe)."""
-        for item in range(n_items):
-            t = self._item_triangle[item]
-            k = self._item_index[item]
-            box = self._tri_box[t]
-            py = box[1] + k // box[2]
-            px0 = box[0] + (k % box[2]) * CHUNK
-            a = self._tri_screen[t, 0]
-            b = self._tri_screen[t, 1]
-            c = self._tri_screen[t, 2]
-            area = _edge(a.x, a.y, b.x, b.y, c.x, c.y)
-            fy = py + 0.5
-            if area > 0.0:
-                for o in ti.static(range(CHUNK)):
-                    px = px0 + o
-                    fx = px + 0.5
-                    ea = _edge(b.x, b.y, c.x, c.y, fx, fy)
-                    eb = _edge(c.x, c.y, a.x, a.y, fx, fy)
-                    ec = _edge(a.x, a.y, b.x, b.y, fx, fy)
-                    if px < ti.static(self.shadow_res) and ea >= 0.0 and eb >= 0.0 and ec >= 0.0:
-                        z = area / (ea / a.z + eb / b.z + ec / c.z)
-                        ti.atomic_min(self.depth_bits[px, py], ti.bit_cast(z, i32))
+    @ti.func
+    def _view_to_screen(self, q):
+        """Texel x, y and 1/z of light view-space point q (z > 0)."""
+        k = 0.5 / (q.z * self._params[0])
+        res = ti.static(float(self.shadow_res))
+        return vec3((0.5 + q.x * k) * res, (0.5 + q.y * k) * res, 1.0 / q.z)
+
+    @ti.func
+    def _near(self):
+        return ti.static(self.near)
+
+    def _pass_res(self, mode):
+        return (self.shadow_res, self.shadow_res)
+
+    @ti.func
+    def _project(self, vertices, triangles, t, mode: ti.template()):
+        tri = triangles[t]
+        return perspective_poly(self, vertices[tri[0]], vertices[tri[1]], vertices[tri[2]])
+
+    @ti.func
+    def _store(self, px, py, w, t, mode: ti.template()):
+        ti.atomic_min(self.depth_bits[px, py], ti.bit_cast(1.0 / w, i32))
 
     @ti.kernel
     def _spheres(self, center: ti.template(), radius: ti.template(), n: i32):
@@ -314,7 +280,7 @@ class Spotlight:
                 x = (cos_a - co) / ti.max(ci - co, 1e-12)
                 cone = x * x * (3.0 - 2.0 * x)
             if cone > 0.0:
-                q = self._project(p)
+                q = self._to_map(p)
                 ref = q.z - self._params[4]
                 s = self._params[5]
                 lit = 0.0
