@@ -149,61 +149,45 @@ def observed(run) -> dict:
 # ----------------------------------------------------------------------------- the world's knobs
 @contextlib.contextmanager
 def unbreakable(world):
-    """Bond limits (and crush thresholds) raised far out of reach, as World.settle does."""
-    limits = world.limit.to_numpy()
-    world.limit.from_numpy(limits * UNBREAKABLE)
-    crush = world.crush_threshold.to_numpy() if world.crushing else None
+    """Bond limits (and crush thresholds) raised far out of reach (the runs whose reference must not break)."""
+    limits = world.model.limit.to_numpy()
+    world.model.limit.from_numpy(limits * UNBREAKABLE)
+    crush = world.model.crush_threshold.to_numpy() if world.crushing else None
     if crush is not None:
-        world.crush_threshold.from_numpy(crush * UNBREAKABLE)
+        world.model.crush_threshold.from_numpy(crush * UNBREAKABLE)
     try:
         yield world
     finally:
-        world.limit.from_numpy(limits)
+        world.model.limit.from_numpy(limits)
         if crush is not None:
-            world.crush_threshold.from_numpy(crush)
+            world.model.crush_threshold.from_numpy(crush)
 
 
 @contextlib.contextmanager
 def stiffness_scaled(world, scale: float, resettle=None):
-    """The world as if built with Young's modulus times `scale`: bond stiffness times s,
-    bond damping times sqrt(s) (same damping ratio), contact stiffness through the material's
-    E, the stable substep over sqrt(s) (every stiffness in the Gershgorin bound scales with
-    E, and so does every damping rate). `resettle()`, if given, settles it again from the unstressed packing (a softer wall
-    sags more); everything is restored on exit. No recompilation."""
-    saved = {"material": world.material, "dt_max": world.dt_max, "dt_limit": world.dt_limit,
-             "omega_max": world.omega_max, "gamma_max": world.gamma_max,
-             "stiffness": world.stiffness.to_numpy(),
-             "damping": world.damping.to_numpy(), "u": world.initial["u"].copy(),
-             "q": world.initial["q"].copy()}
-    s = float(scale)
-    world.material = dataclasses.replace(saved["material"],
-                                         youngs_modulus=saved["material"].youngs_modulus * s)
-    world.stiffness.from_numpy((saved["stiffness"] * s).astype(np.float32))
-    world.damping.from_numpy((saved["damping"] * np.sqrt(s)).astype(np.float32))
-    world.omega_max = saved["omega_max"] * np.sqrt(s)
-    world.gamma_max = saved["gamma_max"] * np.sqrt(s)
-    world.dt_limit = saved["dt_limit"] / np.sqrt(s)
-    world.dt_max = saved["dt_max"] / np.sqrt(s)
-    world.set_parameters()
+    """The world as if built with Young's modulus times `scale` (World.set_material: bond
+    stiffness times s, bond damping times sqrt(s), contact stiffness through the material's E,
+    the stable substep over sqrt(s)). `resettle()`, if given, settles it again from the
+    unstressed packing (a softer wall sags more); everything is restored on exit. No
+    recompilation."""
+    material = world.material
+    initial = {"u": world.initial["u"].copy(), "q": world.initial["q"].copy()}
+    world.set_material(dataclasses.replace(material, youngs_modulus=material.youngs_modulus * float(scale)))
     try:
         if resettle is not None:
-            world.set_initial(np.zeros_like(saved["u"]), np.tile(np.float32([1, 0, 0, 0]), (world.n_elements, 1)))
+            world.set_initial(np.zeros_like(initial["u"]), np.tile(np.float32([1, 0, 0, 0]), (world.n_elements, 1)))
             resettle()
         yield world
     finally:
-        for name in ("material", "dt_max", "dt_limit", "omega_max", "gamma_max"):
-            setattr(world, name, saved[name])
-        world.stiffness.from_numpy(saved["stiffness"])
-        world.damping.from_numpy(saved["damping"])
-        world.set_parameters()
-        world.set_initial(saved["u"], saved["q"])
+        world.set_material(material)
+        world.set_initial(initial["u"], initial["q"])
 
 
 def ball_at_contact(world, projectile, gap: float = BALL_GAP):
     """The projectile moved along its ballistic path (gravity only) until it is `gap` m from
     the nearest element of the world's rest state, thrown at t = 0 from there."""
-    x = world.rest_position.to_numpy().astype(np.float64) + world.initial["u"]
-    r = world.radius.to_numpy().astype(np.float64)
+    x = world.model.rest_position.to_numpy().astype(np.float64) + world.initial["u"]
+    r = world.model.radius.to_numpy().astype(np.float64)
     g = np.asarray(world.solver.gravity, np.float64)
     p0, v0 = np.asarray(projectile.position, np.float64), np.asarray(projectile.velocity, np.float64)
     speed = max(float(np.linalg.norm(v0)), 1e-6)
@@ -237,22 +221,22 @@ def run_frames(sim, frames: int, ball=None, positions: bool = False, outcome: bo
     sim.set_projectiles(() if ball is None else (ball,))
     sim.reset()
     out = {"ms": [], "ms_sim": [], "broken": [], "positions": [],
-           "start": world.state()["x"] if positions else None}
+           "start": world.read_state()["x"] if positions else None}
     for _ in range(frames):
         step = sim.step_frame(frame_dt, dt_max=dt_max)
         out["ms"].append(step.ms_sim + step.ms_dust)
         out["ms_sim"].append(step.ms_sim)
-        out["broken"].append(int(world.broken_count.to_numpy().sum()))
+        out["broken"].append(int(world.state.broken_count.to_numpy().sum()))
         if positions:
-            out["positions"].append(world.state()["x"])
+            out["positions"].append(world.read_state()["x"])
     out["substeps_per_frame"], out["dt"] = world.substeps_for(frame_dt, dt_max)
     if outcome:
         dust = sim.dust
-        state, stats = world.state(), world.stats()
-        alive = world.alive.to_numpy().astype(bool)
-        mass = world.mass.to_numpy().astype(np.float64) * alive
+        state, stats = world.read_state(), world.stats()
+        alive = world.state.alive.to_numpy().astype(bool)
+        mass = world.model.mass.to_numpy().astype(np.float64) * alive
         out.update(
-            fragment_sizes=fragment_sizes(world.bond_pair.to_numpy()[:world.n_bonds],
+            fragment_sizes=fragment_sizes(world.model.bond_pair.to_numpy()[:world.n_bonds],
                                           state["bond_state"] == 0, alive),
             debris_mass=stats.mass_debris,
             dust_mass=dust.mass_balance()["injected"] if dust is not None else stats.mass_dust,

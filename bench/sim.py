@@ -133,14 +133,14 @@ def worker_scaling(size: int, arch: str, repeats: int, substeps: int) -> dict:
         ti.sync()
         elapsed = time.perf_counter() - start
         cpu = time.process_time() - cpu
-        u = world.u.to_numpy()
-        outcome = {"cpu_s": cpu, "fingerprint": hashlib.sha256(u.tobytes() + world.bond_state.to_numpy().tobytes()
-                                                 + world.proj_x.to_numpy().tobytes()).hexdigest(),
-                   "bonds_broken": int((world.bond_state.to_numpy() != 0).sum()),
-                   "ball_speed": float(np.linalg.norm(world.proj_v.to_numpy()[0])),
-                   "grid_overflow": int(world.grid_overflow[None]),
+        u = world.state.u.to_numpy()
+        outcome = {"cpu_s": cpu, "fingerprint": hashlib.sha256(u.tobytes() + world.state.bond_state.to_numpy().tobytes()
+                                                 + world.state.proj_x.to_numpy().tobytes()).hexdigest(),
+                   "bonds_broken": int((world.state.bond_state.to_numpy() != 0).sum()),
+                   "ball_speed": float(np.linalg.norm(world.state.proj_v.to_numpy()[0])),
+                   "grid_overflow": int(world.grid.overflow[None]),
                    # Verlet-list rebuilds in the batch, where the solver has them
-                   "rebuilds": int(world.rebuilds[None]) if hasattr(world, "rebuilds") else None,
+                   "rebuilds": int(world.grid.rebuilds[None]) if hasattr(world, "rebuilds") else None,
                    "finite": bool(np.isfinite(u).all())}
         return elapsed, outcome
 

@@ -88,16 +88,16 @@ def mechanical_energy(world):
     """(E, stats): kinetic + elastic + gravity potential above y = 0 of the elements and the
     active projectiles, J (World.stats gives the elements'; the balls' potential is added)."""
     s = world.stats()
-    g = world.gravity.to_numpy().astype(np.float64)
-    active = world.proj_active.to_numpy().astype(bool)
-    x = world.proj_x.to_numpy()[active].astype(np.float64)
-    m = world.proj_mass.to_numpy()[active].astype(np.float64)
+    g = world.model.gravity.to_numpy().astype(np.float64)
+    active = world.state.proj_active.to_numpy().astype(bool)
+    x = world.state.proj_x.to_numpy()[active].astype(np.float64)
+    m = world.state.proj_mass.to_numpy()[active].astype(np.float64)
     ball_potential = float(-(m[:, None] * x * g).sum()) if len(m) else 0.0
     return s.kinetic_energy + s.elastic_energy + s.gravity_energy + ball_potential, s
 
 
 def state_finite(world) -> bool:
-    s = world.state()
+    s = world.read_state()
     return bool(all(np.isfinite(s[k]).all() for k in ("x", "v", "q", "w"))
                 and np.isfinite(s["proj_x"][s["proj_active"] != 0]).all())
 
@@ -233,7 +233,7 @@ def case_impact(size, factor, frames=None):
     frames = frames or (20 if size == "full" else 8)
     record = run_frames(sim, frames)
     out = summarise(record, sim)
-    s = world.state()
+    s = world.read_state()
     v_end = s["proj_v"][0].astype(np.float64)
     v_in = np.asarray(ball.velocity, np.float64)
     speeds = np.linalg.norm(s["v"].astype(np.float64), axis=1)
@@ -253,9 +253,9 @@ def case_pile(size, frames=None):
     sim = Simulation(world)
     record = run_frames(sim, frames or (60 if size == "full" else 36))
     out = summarise(record, sim)
-    speeds = np.linalg.norm(world.state()["v"].astype(np.float64), axis=1)
+    speeds = np.linalg.norm(world.read_state()["v"].astype(np.float64), axis=1)
     out.update(dt=world.dt_max, dt_limit=world.dt_limit, element_speed_max_end=float(speeds.max()),
-               highest_element_end=float(world.state()["x"][:, 1].max()),
+               highest_element_end=float(world.read_state()["x"][:, 1].max()),
                impact_speed=math.sqrt(2 * 9.81 * (2.0 - 0.05)))
     return out
 
@@ -266,7 +266,7 @@ def case_overlap(size, frames=None):
     sim = Simulation(world)
     record = run_frames(sim, frames or (30 if size == "full" else 12))
     out = summarise(record, sim)
-    speeds = np.linalg.norm(world.state()["v"].astype(np.float64), axis=1)
+    speeds = np.linalg.norm(world.read_state()["v"].astype(np.float64), axis=1)
     out.update(overlap_of_radius=0.5, element_speed_max_end=float(speeds.max()), dt=world.dt_max)
     return out
 
@@ -277,7 +277,7 @@ def case_inside(size, frames=None):
     world.throw(ball_for(size, inside=True))
     record = run_frames(sim, frames or (20 if size == "full" else 8))
     out = summarise(record, sim)
-    speeds = np.linalg.norm(world.state()["v"].astype(np.float64), axis=1)
+    speeds = np.linalg.norm(world.read_state()["v"].astype(np.float64), axis=1)
     out.update(element_speed_max_end=float(speeds.max()), elements_moving=int((speeds > 1.0).sum()))
     return out
 
@@ -317,19 +317,19 @@ def case_break_log(size, capacity=8, frames=None):
 def case_nan_injected(size, at_frame=2, frames=None):
     sim, radius, half = wall_simulation(size)
     world = sim.world
-    rest = world.rest_position.to_numpy()
-    free = np.flatnonzero(world.kinematic.to_numpy() == 0)
+    rest = world.model.rest_position.to_numpy()
+    free = np.flatnonzero(world.model.kinematic.to_numpy() == 0)
     target = np.asarray([0.0, 1.25 if size == "full" else 0.5, 0.0])
     victim = int(free[np.argmin(np.linalg.norm(rest[free] - target, axis=1))])
 
     def inject(f):
         if f == at_frame:
-            v = world.v.to_numpy()
+            v = world.state.v.to_numpy()
             v[victim] = (np.nan, 0.0, 0.0)
             world.set_state(v=v)
     record = run_frames(sim, frames or (at_frame + 4), before_frame=inject)
     out = summarise(record, sim)
-    nonfinite = ~np.isfinite(world.state()["v"]).all(1)
+    nonfinite = ~np.isfinite(world.read_state()["v"]).all(1)
     out.update(victim=victim, injected_at_frame=at_frame, detected_at_frame=record.get("error_frame"),
                detected_within_one_frame=record.get("error_frame") == at_frame,
                names_victim=bool(out["named"] == f"element {victim}"),
@@ -356,7 +356,7 @@ def case_dt_over_limit(size, factor=1.5, frames=None, breakable=True):
     record = run_frames(sim, frames or (20 if size == "full" else 10), dt_max=dt)
     out = summarise(record, sim)
     e_in = record.get("energy_in", float("nan"))
-    speeds = np.linalg.norm(world.state()["v"].astype(np.float64), axis=1)
+    speeds = np.linalg.norm(world.read_state()["v"].astype(np.float64), axis=1)
     out.update(dt_factor=factor, dt=dt, dt_limit=world.dt_limit, breakable=breakable,
                detected_at_frame=record.get("error_frame"), element_speed_max=float(np.nanmax(speeds)),
                # frames that ended finite but with energy far above the input: silent divergence
@@ -447,7 +447,7 @@ def soak(frames=SOAK_FRAMES, size="full", substeps=SOAK_SUBSTEPS, throw_every=SO
     first_substep(world)
     rest_energy = mechanical_energy(world)[0]
     budget = {"energy": rest_energy}
-    gravity = float(-world.gravity.to_numpy()[1])
+    gravity = float(-world.model.gravity.to_numpy()[1])
 
     def throw():
         x = rng.uniform(-0.4, 0.4) * width

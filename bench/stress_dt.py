@@ -120,7 +120,7 @@ def measure_stable_dt(changes, packing=None, iterations=BISECT_ITERATIONS, subst
             "measured_over_limit": lo, "measured_over_limit_bracket": [lo, hi],
             "measured_over_dt_max": measured / world.dt_max,
             "safe": lo >= 1.0, "within_2x": lo <= 2.0, "dt_max_safe": measured >= world.dt_max,
-            "omega_max": world.omega_max, "gamma_max": world.gamma_max,
+            "omega_max": world.model.omega_max, "gamma_max": world.model.gamma_max,
             "confirmed_4x_longer_at_0.99": confirmed, "substeps_per_trial": substeps,
             "trials": [[round(f, 6), ok] for f, ok in trials],
             "ms_per_substep": ms, "seconds": time.perf_counter() - started}

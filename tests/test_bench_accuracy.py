@@ -94,27 +94,27 @@ def test_elastic_error_is_zero_for_a_rerun_and_falls_with_dt(cpu):
 def test_knobs_match_a_rebuilt_world_and_restore(cpu):
     body, world = cantilever()
     material, scale = world.material, 0.25
-    saved = {name: getattr(world, name).to_numpy() for name in ("stiffness", "damping", "limit")}
-    dt_max, e = world.dt_max, float(world.youngs_modulus[None])
+    saved = {name: getattr(world.model, name).to_numpy() for name in ("stiffness", "damping", "limit")}
+    dt_max, e = world.dt_max, float(world.model.youngs_modulus[None])
     mass, inertia = bondlib.element_mass_properties(body.volumes, material.density)
     soft = MaterialConfig(**{**UNBREAKABLE, "youngs_modulus": material.youngs_modulus * scale})
     consts = bondlib.bond_constants(body, soft, mass, inertia)
     omega, gamma = bondlib.stability_limits(body, consts, mass, inertia, soft, ground=world.solver.ground)
     with cases.stiffness_scaled(world, scale):
-        np.testing.assert_allclose(world.stiffness.to_numpy(), consts["stiffness"], rtol=1e-6)
-        np.testing.assert_allclose(world.damping.to_numpy(), consts["damping"], rtol=1e-6)
+        np.testing.assert_allclose(world.model.stiffness.to_numpy(), consts["stiffness"], rtol=1e-6)
+        np.testing.assert_allclose(world.model.damping.to_numpy(), consts["damping"], rtol=1e-6)
         assert world.dt_max == pytest.approx(world.solver.dt_safety * bondlib.stable_step(omega, gamma),
                                              rel=1e-6)
-        assert float(world.youngs_modulus[None]) == pytest.approx(soft.youngs_modulus, rel=1e-6)
+        assert float(world.model.youngs_modulus[None]) == pytest.approx(soft.youngs_modulus, rel=1e-6)
     with cases.unbreakable(world):
-        assert np.all(world.limit.to_numpy() >= 1e5 * saved["limit"])
+        assert np.all(world.model.limit.to_numpy() >= 1e5 * saved["limit"])
     for name, value in saved.items():
-        assert np.array_equal(getattr(world, name).to_numpy(), value), f"{name} not restored"
-    assert world.dt_max == dt_max and float(world.youngs_modulus[None]) == e and world.material is material
+        assert np.array_equal(getattr(world.model, name).to_numpy(), value), f"{name} not restored"
+    assert world.dt_max == dt_max and float(world.model.youngs_modulus[None]) == e and world.material is material
     # a ball thrown at the bar's end face along x, under gravity, placed 5 mm before contact
     ball = Projectile(position=(-1.0, 1.05, 0.05), velocity=(4.0, 0.5, 0.0), radius=0.1)
     placed = cases.ball_at_contact(world, ball, gap=0.005)
-    x = world.state()["x"]
+    x = world.read_state()["x"]
     clearance = (np.linalg.norm(x - placed.position, axis=1) - body.radii).min() - ball.radius
     assert clearance == pytest.approx(0.005, abs=1e-6)
     t = (placed.position[0] + 1.0) / 4.0  # time of flight

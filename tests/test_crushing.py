@@ -74,8 +74,8 @@ def pillar_run():
         records.append(world.stats())
     debris = {name: getattr(world.debris, name).to_numpy()[:records[-1].debris_alive]
               for name in ("x", "v", "state", "mass", "size")}
-    debris["element_mass"] = world.mass.to_numpy().astype(np.float64)[world.alive.to_numpy() == 1].sum()
-    debris["dust_mass"] = float(world.mass_to_dust[None])
+    debris["element_mass"] = world.model.mass.to_numpy().astype(np.float64)[world.state.alive.to_numpy() == 1].sum()
+    debris["dust_mass"] = float(world.state.mass_to_dust[None])
     yield world, records, debris
     ti.reset()
 
@@ -130,9 +130,9 @@ def test_full_debris_pool_sends_the_rest_to_dust_and_keeps_mass(cpu):
         sim.step_frame(1 / 30)
     s = world.stats()
     assert s.debris_alive == 500 and s.debris_overflow > 0, f"pool of 500 should overflow: {s}"
-    mass = world.mass.to_numpy().astype(np.float64)[world.alive.to_numpy() == 1].sum()
+    mass = world.model.mass.to_numpy().astype(np.float64)[world.state.alive.to_numpy() == 1].sum()
     debris = world.debris.mass.to_numpy().astype(np.float64)[:500].sum()
-    total = mass + debris + float(world.mass_to_dust[None])
+    total = mass + debris + float(world.state.mass_to_dust[None])
     assert total == pytest.approx(world.total_mass, rel=1e-6), f"ledger {total} kg vs {world.total_mass} kg"
 
 
@@ -141,7 +141,6 @@ def test_debris_never_sinks_and_sleepers_stay_put_over_1000_frames(cpu):
     steps (the elements stay at rest): no piece ends below the ground, sleepers do not move."""
     import dataclasses
     from scenes import get_scene
-    from ti_sim import world as worldlib
     from ti_sim.build import build_simulation
     from ti_sim.config import CrushConfig
     scene = dataclasses.replace(get_scene("wall"), crush=CrushConfig(enabled=True, debris_capacity=5000),
@@ -158,11 +157,10 @@ def test_debris_never_sinks_and_sleepers_stay_put_over_1000_frames(cpu):
         getattr(pool, name).from_numpy(value)
     pool.count[None] = n
     world.substep(world.dt_max, 0.0, 0.0)  # grid and neighbour lists
-    debris_stage = world._stage_kernels[worldlib.STAGES.index("debris")]
     frame = 1.0 / 30.0
     asleep_at = None
     for step in range(1000 * 4):  # 4 debris steps per frame of 1/30 s
-        debris_stage(world.dt_max, 0.0, frame / 4)
+        world.integrator.run_stage("debris", world.dt_max, 0.0, frame / 4)
         if step == 3000:
             state = pool.state.to_numpy()
             asleep_at = (state == 2, pool.x.to_numpy().copy())

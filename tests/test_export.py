@@ -52,7 +52,7 @@ def exported(tmp_path_factory):
 
 def test_npz_holds_the_run(exported):
     shot, npz, _ = exported
-    state = shot.world.state()
+    state = shot.world.read_state()
     n, frames = shot.world.n_elements, 4
     assert npz["element_position"].shape == (frames, n, 3)
     assert np.array_equal(npz["element_position"][-1], state["x"].astype(np.float32))

@@ -31,7 +31,7 @@ def test_two_sphere_collision_reproduces_restitution(arch, restitution):
     # resolve the contact with ~100 substeps: contact time is pi / omega_contact
     dt = world.dt_limit / 60.0
     run(world, int(0.2 / dt), dt)
-    v = world.state()["v"]
+    v = world.read_state()["v"]
     measured = (v[1, 0] - v[0, 0]) / 2.0
     print(f"restitution {restitution}: measured {measured:.4f}")
     assert measured == pytest.approx(restitution, rel=0.02), \
@@ -46,7 +46,7 @@ def test_bar_axial_wave_speed(arch):
     m = material.density * spacing ** 3
     speed_closed_form = spacing * math.sqrt(k / m)  # sqrt(k_eff L / (m / L))
     x0 = 60 * spacing
-    x = world.state()["x"][:, 0]
+    x = world.read_state()["x"][:, 0]
     width = 6 * spacing
     # a right-going pulse: velocity v and strain -v/c in step, so it does not split
     amplitude = 0.1  # m/s: displacements well above float32 resolution at x ~ 10 m
@@ -55,12 +55,12 @@ def test_bar_axial_wave_speed(arch):
     strain = -v[:, 0] / speed_closed_form
     displacement = np.cumsum(strain) * spacing
     displacement -= displacement[-1]
-    pos = world.state()["x"]
+    pos = world.read_state()["x"]
     pos[:, 0] += displacement
     world.set_state(x=pos, v=v)
 
     def pulse_centre():
-        vel = world.state()["v"][:, 0]
+        vel = world.read_state()["v"][:, 0]
         weight = vel ** 2
         return float((x * weight).sum() / weight.sum())
 
@@ -79,7 +79,7 @@ def test_energy_drift_and_momentum_without_damping(arch):
     body = lattice((6, 5, 4), spacing)
     material = MaterialConfig(bond_damping_ratio=0.0, **UNBREAKABLE)
     world = World(body, material, FREE_SPACE)
-    x = world.state()["x"]
+    x = world.read_state()["x"]
     centre = x.mean(0)
     rng = np.random.default_rng(1)
     rel = x - centre
@@ -92,7 +92,7 @@ def test_energy_drift_and_momentum_without_damping(arch):
     inertia = 0.4 * mass * (np.cbrt(3.0 / (4.0 * np.pi)) * spacing) ** 2
 
     def momenta():
-        s = world.state()
+        s = world.read_state()
         p = mass * s["v"].astype(np.float64).sum(0)
         L = (mass * np.cross(s["x"].astype(np.float64), s["v"].astype(np.float64))).sum(0) \
             + inertia * s["w"].astype(np.float64).sum(0)
@@ -120,7 +120,7 @@ def test_free_sphere_keeps_spin_and_analytic_orientation(arch):
     world.set_state(w=omega[None].astype(np.float32))
     dt = 1e-3
     run(world, 1500, dt)
-    s = world.state()
+    s = world.read_state()
     assert np.allclose(s["w"][0], omega, atol=1e-6), f"angular velocity changed: {s['w'][0]} vs {omega}"
     angle = np.linalg.norm(omega) * world.time
     axis = omega / np.linalg.norm(omega)
@@ -183,7 +183,7 @@ def test_same_seed_runs_are_bit_identical(cpu):
         world.throw(Projectile(position=(0.2, 0.2, -0.5), velocity=(0.0, 0.0, 12.0), radius=0.06))
         for _ in range(6):
             world.advance(1 / 60)
-        results.append(world.state())
+        results.append(world.read_state())
     assert results[0]["bond_state"].any(), "the throw should break bonds for this test to mean much"
     for key in results[0]:
         assert np.array_equal(results[0][key], results[1][key]), f"{key} differs between identical runs"
@@ -218,7 +218,7 @@ def test_cantilever_tip_deflection_matches_euler_bernoulli(cpu):
     solver = SolverConfig(gravity=(0.0, -g, 0.0), ground=False, global_damping=2.0 * omega_1)
     world = World(packing, material, solver, kinematic=clamped)
     world.advance(0.6)  # ten time constants of the critically damped first mode
-    x = world.state()["x"]
+    x = world.read_state()["x"]
     tip = packing.positions[:, 0] > length - 1.5 * spacing
     x_tip = float(packing.positions[tip, 0].mean())
     measured = -float((x[tip, 1] - packing.positions[tip, 1]).mean())
@@ -226,7 +226,7 @@ def test_cantilever_tip_deflection_matches_euler_bernoulli(cpu):
     inertia = height ** 4 / 12
     expected = q * x_tip ** 2 * (6 * length ** 2 - 4 * length * x_tip + x_tip ** 2) / (24 * material.youngs_modulus * inertia)
     print(f"tip deflection {measured * 1e3:.3f} mm, Euler-Bernoulli {expected * 1e3:.3f} mm")
-    tip_speed = float(np.abs(world.state()["v"][tip, 1]).max())
+    tip_speed = float(np.abs(world.read_state()["v"][tip, 1]).max())
     assert tip_speed / omega_1 < 0.01 * expected, f"beam not at rest: tip moves at {tip_speed:.2e} m/s"
     assert measured == pytest.approx(expected, rel=0.10), \
         f"tip deflection {measured * 1e3:.3f} mm vs Euler-Bernoulli {expected * 1e3:.3f} mm (10% allowed)"
@@ -238,7 +238,7 @@ def test_nan_guard_names_the_element_within_one_frame(arch):
     from ti_sim.config import SimulationError
     world = World(lattice((6, 3, 2), 0.1, origin=(0.0, 0.06, 0.0)), MaterialConfig(), SolverConfig())
     world.advance(1.0 / 30.0)  # finite: no error
-    v = world.v.to_numpy()
+    v = world.state.v.to_numpy()
     v[17] = (np.nan, 0.0, 0.0)
     world.set_state(v=v)
     with pytest.raises(SimulationError, match=r"element 17 \(rest position .*non-finite"):
@@ -262,14 +262,14 @@ def test_block_at_rest_falls_asleep_and_a_ball_wakes_it(arch):
     assert world.stats().elements_asleep == 0, "asleep before sleep_time of calm"
     world.advance(solver.sleep_time + 0.1)
     assert world.stats().elements_asleep == world.n_elements
-    x_asleep = world.state()["x"]
+    x_asleep = world.read_state()["x"]
     world.advance(0.5)
-    assert np.abs(world.state()["x"] - x_asleep).max() == 0.0, "a sleeper moved"
+    assert np.abs(world.read_state()["x"] - x_asleep).max() == 0.0, "a sleeper moved"
     world.throw(Projectile(position=(0.25, 0.6, 0.05), velocity=(0.0, -3.0, 0.0), radius=0.1))
     world.advance(0.1)
     s = world.stats()
     assert s.elements_asleep < world.n_elements // 2, f"{s.elements_asleep} still asleep after the hit"
-    assert np.abs(world.state()["x"] - x_asleep).max() > 1e-5
+    assert np.abs(world.read_state()["x"] - x_asleep).max() > 1e-5
     awake = World(body, MaterialConfig(), SolverConfig(sleep_speed=0.0))
     awake.advance(2.0 * solver.sleep_time)
     assert awake.stats().elements_asleep == 0
@@ -287,9 +287,9 @@ def test_slowly_loaded_sleeper_wakes(cpu):
     v = np.zeros((n, 3), np.float32)
     v[-1, 0] = 0.5 * world.solver.sleep_speed
     world.set_state(v=v)
-    x0 = world.state()["x"][:, 0]
+    x0 = world.read_state()["x"][:, 0]
     world.advance(0.5)
-    stretch = world.state()["x"][:, 0] - x0
+    stretch = world.read_state()["x"][:, 0] - x0
     # quasi-static: displacement grows linearly along the bar towards the pulled end
     expected = stretch[-1] * np.arange(n) / (n - 1)
     assert np.abs(stretch[1:-1] - expected[1:-1]).max() < 0.1 * stretch[-1], stretch

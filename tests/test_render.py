@@ -81,7 +81,7 @@ class Rig:
     def _draw(self):
         w = self.world
         self.raster.render(self.camera, self.inputs.vertices, self.inputs.triangles, self.inputs.material,
-                           self.inputs.n_triangles, w.proj_x, w.proj_radius, w.n_projectiles)
+                           self.inputs.n_triangles, w.state.proj_x, w.state.proj_radius, w.n_projectiles)
         return self.raster.to_numpy_rgb8().astype(np.int32), int((self.raster.visibility.to_numpy() >= 0).sum())
 
     def render_uncut(self):
@@ -144,9 +144,9 @@ def test_broken_bonds_show_crack_faces(fresh):
     pairs = packing.bonds
     crossing = side_b[pairs[:, 0]] != side_b[pairs[:, 1]]
     assert 10 < crossing.sum() < len(pairs), f"test setup: {crossing.sum()} bonds cross x = 0"
-    state = world.bond_state.to_numpy()
+    state = world.state.bond_state.to_numpy()
     state[:packing.n_bonds] = np.where(crossing, 1, 0)
-    world.bond_state.from_numpy(state.astype(np.int32))
+    world.state.bond_state.from_numpy(state.astype(np.int32))
     shift = np.array([0.05, 0.0, 0.0])
     world.set_state(x=(pos + np.where(side_b[:, None], shift, 0.0)).astype(np.float32))
 

@@ -348,4 +348,4 @@ def trial(world, control: ControlPlan, projectile, mode: str, duration: float) -
     world.reset()
     world.throw(projectile)
     world.advance(duration)
-    return control.report(world.bond_state.to_numpy() == 0)
+    return control.report(world.state.bond_state.to_numpy() == 0)

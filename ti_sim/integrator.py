@@ -48,15 +48,19 @@ class Integrator:
 
     def substep_separate(self, dt, t, debris_dt=0.0):
         """The same stages as `substep`, one kernel launch each (benchmark baseline)."""
+        for name in self.STAGES:
+            self.run_stage(name, dt, t, debris_dt)
+
+    def run_stage(self, name: str, dt, t, debris_dt=0.0):
+        """One stage alone, in its own kernel launch (compiled on first use)."""
         if self._separate is None:
             def launch(stage):
                 @ti.kernel
                 def run(dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
                     stage(dt, t, debris_dt)
                 return run
-            self._separate = [launch(stage) for stage in self.stages]
-        for run in self._separate:
-            run(dt, t, debris_dt)
+            self._separate = {n: launch(stage) for n, stage in zip(self.STAGES, self.stages)}
+        self._separate[name](dt, t, debris_dt)
 
     # ------------------------------------------------------------------ helpers
     @ti.func

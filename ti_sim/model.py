@@ -36,26 +36,18 @@ from .config import ConfigError, restitution_damping_ratio
 @ti.data_oriented
 class Model:
     def __init__(self, packing, material, solver, kinematic=None, strength_scale=None, crush=None):
-        self.material, self.solver, self.crush = material, solver, crush
+        self.solver, self.crush, self.packing = solver, crush, packing
         n = packing.positions.shape[0]
         mass, inertia = bondlib.element_mass_properties(packing.volumes, material.density)
+        self._mass_properties = mass, inertia
         kin = np.zeros(n, bool) if kinematic is None else np.asarray(kinematic, bool)
-        consts = bondlib.bond_constants(packing, material, mass, inertia, strength_scale)
+        self.strength_scale = strength_scale
+        consts = self._derive(material)
         self.n_elements, self.n_bonds = n, len(consts["pair"])
         self.total_mass = float(mass.sum())
         self.max_radius = float(packing.radii.max())
         self.min_radius = float(packing.radii.min())
         self.mean_radius = float(packing.radii.mean())
-        self.omega_max, self.gamma_max = bondlib.stability_limits(packing, consts, mass, inertia, material,
-                                                                  ground=solver.ground)
-        self.dt_limit = float(bondlib.stable_step(self.omega_max, self.gamma_max))
-        """The stable step bound of this material and packing, s."""
-        if solver.dt is not None and solver.dt > self.dt_limit:
-            raise ConfigError(f"solver.dt = {solver.dt:.3g} s is above the stable limit "
-                              f"{self.dt_limit:.3g} s of this material and packing; use at most "
-                              f"{self.dt_limit:.3g} s or leave dt unset to sub-step automatically.")
-        self.dt_max = solver.dt if solver.dt is not None else solver.dt_safety * self.dt_limit
-        """The solver's substep, s: solver.dt, or dt_safety times the bound."""
         self._allocate(n, max(self.n_bonds, 1))
         self._upload(packing, mass, inertia, kin, consts)
         if crush is not None:
@@ -124,6 +116,37 @@ class Model:
         else:
             self.bond_offset.from_numpy(np.zeros(n + 1, np.int32))
 
+    def _derive(self, material):
+        """The bond constants of `material` on this packing, and from them the stable step
+        bound (dt_limit), the solver's substep (dt_max) and the figures behind them."""
+        mass, inertia = self._mass_properties
+        solver = self.solver
+        consts = bondlib.bond_constants(self.packing, material, mass, inertia, self.strength_scale)
+        self.omega_max, self.gamma_max = bondlib.stability_limits(self.packing, consts, mass, inertia, material,
+                                                                  ground=solver.ground)
+        self.dt_limit = float(bondlib.stable_step(self.omega_max, self.gamma_max))
+        """The stable step bound of this material and packing, s."""
+        if solver.dt is not None and solver.dt > self.dt_limit:
+            raise ConfigError(f"solver.dt = {solver.dt:.3g} s is above the stable limit "
+                              f"{self.dt_limit:.3g} s of this material and packing; use at most "
+                              f"{self.dt_limit:.3g} s or leave dt unset to sub-step automatically.")
+        self.dt_max = solver.dt if solver.dt is not None else solver.dt_safety * self.dt_limit
+        """The solver's substep, s: solver.dt, or dt_safety times the bound."""
+        self.material = material
+        return consts
+
+    def set_material(self, material):
+        """Another material of the same density on the same packing, without a recompile:
+        bond stiffness, damping and limits, the stable step, and the run-time parameters (all
+        as a build with it would give them)."""
+        if material.density != self.material.density:
+            raise ConfigError("set_material keeps the element masses: the density must stay "
+                              f"{self.material.density:g} kg/m^3 (got {material.density:g}).")
+        consts = self._derive(material)
+        for name in ("stiffness", "damping", "limit"):
+            getattr(self, name).from_numpy(consts[name])
+        self.set_parameters()
+
     def set_parameters(self, gravity=None, youngs_modulus=None, restitution=None, friction=None,
                        global_damping=None):
         """Run-time knobs; each left None returns to its config value. Contact stiffness
@@ -140,5 +163,6 @@ class Model:
 
     def set_strength_scale(self, scale):
         """New per-bond multipliers p of the break limits, (B,) or None for p = 1; no recompile."""
+        self.strength_scale = scale
         scale = np.ones(self.n_bonds) if scale is None else scale
         self.limit.from_numpy(bondlib.break_limits(self.material, scale))

@@ -67,7 +67,7 @@ class World:
     def __init__(self, packing, material: MaterialConfig, solver: SolverConfig,
                  kinematic=None, strength_scale=None, crush: CrushConfig | None = None,
                  dust=None, seed: int = 0):
-        self.material, self.solver = material, solver
+        self.solver = solver
         self.crush = crush if crush is not None and crush.enabled else None
         self.dust = dust
         self.crushing, self.has_dust = self.crush is not None, dust is not None
@@ -100,11 +100,18 @@ class World:
     min_radius = property(lambda self: self.model.min_radius, doc="m")
     max_radius = property(lambda self: self.model.max_radius, doc="m")
     n_projectiles = property(lambda self: self.state.n_projectiles)
+    material = property(lambda self: self.model.material)
+    omega_max = property(lambda self: self.model.omega_max, doc="rad/s, the bound's fastest mode")
+    gamma_max = property(lambda self: self.model.gamma_max, doc="1/s, the bound's largest damping rate")
 
     @property
     def time(self) -> float:
-        """Simulated time since the reset, s."""
+        """Simulated time since the reset, s (the caller of a bare `substep` moves it on)."""
         return self.state.time
+
+    @time.setter
+    def time(self, value: float):
+        self.state.time = value
 
     @property
     def projectiles_used(self) -> int:
@@ -115,6 +122,10 @@ class World:
         """Run-time knobs (gravity, youngs_modulus, restitution, friction, global_damping):
         see Model.set_parameters."""
         self.model.set_parameters(**knobs)
+
+    def set_material(self, material: MaterialConfig):
+        """Another material (same density) in place, without a recompile: see Model.set_material."""
+        self.model.set_material(material)
 
     def set_strength_scale(self, scale):
         """New per-bond multipliers p of the break limits, (B,) or None for p = 1; no
