@@ -26,7 +26,10 @@ def run(args) -> int:
     scene = dataclasses.replace(get_scene("wall"), crush=CrushConfig(enabled=True, debris_capacity=max(SIZES)))
     world = build_simulation(scene, with_pieces=False).world
     pool = world.debris
-    stage = world._stage_kernels[worldlib.STAGES.index("debris")]
+
+    def stage(dt, t, debris_dt):
+        world.integrator.run_stage("debris", dt, t, debris_dt)
+
     stage_dt = worldlib.DEBRIS_EVERY * world.dt_max
     rng = np.random.default_rng(0)
     rows = []

@@ -100,6 +100,7 @@ def worker_scaling(size: int, arch: str, repeats: int, substeps: int) -> dict:
     from scenes import get_scene
     from ti_sim import world as worldlib
     from ti_sim.build import CACHE_DIR
+    from ti_sim.integrator import Integrator
     from ti_sim.config import Projectile
     from ti_sim.packing import pack_mesh
 
@@ -140,7 +141,7 @@ def worker_scaling(size: int, arch: str, repeats: int, substeps: int) -> dict:
                    "ball_speed": float(np.linalg.norm(world.state.proj_v.to_numpy()[0])),
                    "grid_overflow": int(world.grid.overflow[None]),
                    # Verlet-list rebuilds in the batch, where the solver has them
-                   "rebuilds": int(world.grid.rebuilds[None]) if hasattr(world, "rebuilds") else None,
+                   "rebuilds": int(world.grid.rebuilds[None]),
                    "finite": bool(np.isfinite(u).all())}
         return elapsed, outcome
 
@@ -166,7 +167,7 @@ def worker_scaling(size: int, arch: str, repeats: int, substeps: int) -> dict:
               "packing_s": packing_s, "world_s": world_s, "peak_rss_mb": peak_rss_mb(),
               "threads": ti.lang.impl.current_cfg().cpu_max_num_threads if arch == "cpu" else None,
               "load_average": [load_before, os.getloadavg()[0]], "variants": {}}
-    launches = {"megakernel": 1, "separate": len(worldlib.STAGES)}
+    launches = {"megakernel": 1, "separate": len(Integrator.STAGES)}
     for variant in steps:
         last = outcomes[variant][-1]
         result["variants"][variant] = {

@@ -140,7 +140,7 @@ def bond_response(u_i, u_j, rest_offset, q_i, q_j, v_i, v_j, w_i, w_j, attach_i,
     """Pore-spring force on i, torques on i and j, elastic energy and the squares of the four
     break measures (tensile strain, shear strain, bending angle, twist angle).
 
-    Seed eq. F^p_KI = -k^p dx_KI, generalised: dx is the gap g between the two attachment
+    The pore-spring law F^p_KI = -k^p dx_KI, generalised: dx is the gap g between the two attachment
     points (both at the face centroid at rest), split along the current bond axis n into
     stretch s and shear h; the relative rotation theta = log(R_j R_i^T) splits into twist
     about n and bending across it. Energy

@@ -179,8 +179,8 @@ def replace(cfg, **changes):
 
 @dataclass(frozen=True)
 class CrushConfig:
-    """Crushing of elements by stored strain energy into debris and dust (the seed's second
-    scale). Off when `enabled` is False: no debris pool, no crush stage."""
+    """Crushing of elements by stored strain energy into debris and dust (the second
+    simulation scale). Off when `enabled` is False: no debris pool, no crush stage."""
 
     enabled: bool = False
     surface_energy: float = 50.0
@@ -214,7 +214,7 @@ class CrushConfig:
 
 @dataclass(frozen=True)
 class DustConfig:
-    """The dust grid fluid (the seed's third scale). Off when `enabled` is False: no grid is
+    """The dust grid fluid (the third simulation scale). Off when `enabled` is False: no grid is
     allocated and no dust stage is compiled."""
 
     enabled: bool = False
@@ -273,7 +273,7 @@ CONTROL_MODES = ("hierarchy", "flat", "none")
 @dataclass(frozen=True)
 class ControlConfig:
     """Where an object breaks: a brittleness map steering a hierarchy of spring strengths
-    (seed section 3, ti_sim/control.py). `mode` 'none' ignores the map."""
+    (ti_sim/control.py). `mode` 'none' ignores the map."""
 
     mode: str = "none"
     """'hierarchy' (p by the bond's level), 'flat' (p by the map colour directly) or 'none'."""

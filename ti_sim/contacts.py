@@ -1,6 +1,6 @@
 """The contact law: force between an element and another sphere, a projectile or the ground.
 
-Seed eq.: F^c_JI = -k_cn dx_cn - eta_cn v_cn - eta_ct v_ct, with a Coulomb cap |F_t| <= mu
+F^c_JI = -k_cn dx_cn - eta_cn v_cn - eta_ct v_ct, with a Coulomb cap |F_t| <= mu
 |F_n|. The normal force is not clamped at zero, so a two-sphere collision reproduces the
 configured restitution exactly (e = exp(-pi zeta / sqrt(1 - zeta^2))).
 """

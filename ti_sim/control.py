@@ -1,4 +1,4 @@
-"""Control of the broken shape (seed section 3): a painted brittleness map steers a hierarchy
+"""Control of the broken shape: a painted brittleness map steers a hierarchy
 of spring strengths, so an object breaks where the user asked, at every impact strength.
 
 Brittleness b in [0, 1] per element (0 = hard, 1 = brittle) comes from
@@ -22,10 +22,10 @@ bonds never separated get H. Its break limits are multiplied by
 
     p = [p0 + (pH - p0) (h / H)^n] * m(b),   m(b) = 1 - (1 - p0 / pH) b
 
-(p0 < pH: coarse boundaries break first), b the bond's mean brittleness: the seed's level
+(p0 < pH: coarse boundaries break first), b the bond's mean brittleness: the level
 factor, and the map's own weakening of brittle material, so that painted hard parts are as
-strong as the finest level at any impact. Flat control (the alternative the seed shows
-failing) is p = pH m(b) = pH + (p0 - pH) b: the same map factor with the hierarchy removed
+strong as the finest level at any impact. Flat control (the alternative that fails to
+keep hard parts) is p = pH m(b) = pH + (p0 - pH) b: the same map factor with the hierarchy removed
 (every bond as if never separated), so comparing the two isolates what the hierarchy does.
 """
 import os

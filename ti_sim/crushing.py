@@ -1,4 +1,4 @@
-"""Crushing by stored strain energy (the seed's second scale): Rittinger's law gives the top
+"""Crushing by stored strain energy (the second simulation scale): Rittinger's law gives the top
 size x_max of the product, Gaudin-Schuhmann gives the size distribution.
 
 Rittinger: crushing with energy E creates new surface E / gamma (gamma: the material's

@@ -1,7 +1,7 @@
 """Debris particles: a fixed-capacity pool of pieces spawned by crushed elements.
 
-Pieces are points for collision (ground, elements, projectiles; not each other, the seed's
-choice for speed), one-way: elements do not feel them. Each keeps its parent element (its
+Pieces are points for collision (ground, elements, projectiles; not each other, which
+keeps them cheap), one-way: elements do not feel them. Each keeps its parent element (its
 shape when drawn), size, mass, orientation and spin. Pieces at rest on the ground sleep
 and are woken when an element or projectile touches them.
 """
