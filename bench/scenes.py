@@ -83,7 +83,8 @@ def worker(scene_name: str, profile: bool) -> dict:
     every kernel, so the timings come from a run without it)."""
     import numpy as np
     import taichi as ti
-    ti.init(arch=ti.cpu, kernel_profiler=profile, log_level=ti.ERROR, offline_cache=True, random_seed=0)
+    from app.backend import init_taichi
+    init_taichi("cpu", kernel_profiler=profile)
     from scenes import get_scene
     from app.shot import Shot
     scene = get_scene(scene_name)

@@ -53,25 +53,6 @@ def parse_sizes(text: str) -> list[int]:
     return sizes
 
 
-def init_taichi(arch: str, **extra) -> str:
-    """ti.init on `arch` (cpu, cuda, vulkan, or gpu = CUDA then Vulkan then CPU); its name."""
-    import taichi as ti
-    options = dict(log_level=ti.ERROR, offline_cache=True, **extra)
-    candidates = {"cpu": ["cpu"], "cuda": ["cuda"], "vulkan": ["vulkan"],
-                  "gpu": ["cuda", "vulkan", "cpu"]}[arch]
-    for name in candidates:
-        try:
-            if name == "cpu":
-                ti.init(arch=ti.cpu, **options)
-            else:
-                ti.init(arch=getattr(ti, name), enable_fallback=False, **options)
-            return name
-        except Exception:  # an absent backend raises RuntimeError or Taichi's own types
-            if name == candidates[-1]:
-                raise
-    raise RuntimeError(f"no {arch} backend")
-
-
 # ----------------------------------------------------------------------------- workload
 def wall_box(size: int, spacing: float):
     """Width of a wall-like box (the wall's height and thickness) holding about `size`
@@ -104,6 +85,7 @@ def worker_scaling(size: int, arch: str, repeats: int, substeps: int) -> dict:
     from ti_sim.config import Projectile
     from ti_sim.packing import pack_mesh
 
+    from app.backend import init_taichi
     arch = init_taichi(arch)
     scene = get_scene("wall")
     width, height, thickness = wall_box(size, scene.spacing)
@@ -119,7 +101,7 @@ def worker_scaling(size: int, arch: str, repeats: int, substeps: int) -> dict:
     aim = scene.projectiles[0]
     ball = Projectile(position=(0.0, aim.position[1], -(0.5 * thickness + aim.radius + BALL_GAP)),
                       velocity=aim.velocity, radius=aim.radius, density=aim.density)
-    steps = {"megakernel": world.substep, "separate": world.substep_separate}
+    steps = {"megakernel": world.substep, "separate": world.integrator.substep_separate}
 
     def batch(variant, count):
         world.reset()
@@ -191,6 +173,7 @@ def worker_startup(arch: str, ti_cache: str) -> dict:
     from scenes import get_scene
     phases["import_s"] = time.perf_counter() - t0
     t = time.perf_counter()
+    from app.backend import init_taichi
     arch = init_taichi(arch, offline_cache_file_path=ti_cache)
     phases["ti_init_s"] = time.perf_counter() - t
 

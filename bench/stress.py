@@ -40,7 +40,7 @@ import time
 from bench import machine_name, note
 from bench import worker as workers
 from bench.report import RESULTS, now, revision, spread, write_results
-from bench.sim import init_taichi
+from app.backend import init_taichi
 from bench.stress_cases import (ENERGY_MARGIN, SOAK_FRAMES, SOAK_RESET_EVERY, SOAK_RSS_LIMIT_MB,
                                 SOAK_SAMPLE_EVERY, SOAK_SUBSTEPS, SOAK_THROW_EVERY, STABLE_BOX,
                                 STABLE_SPACING, VIOLENT, box_packing, cli_zero_thickness,
