@@ -38,8 +38,8 @@ import math
 import numpy as np
 import taichi as ti
 
-from .raster import MODE_SPOT, TILE, TriangleRaster, perspective_poly
 from .shadowmap import bilinear_lit
+from .triangles import MODE_SPOT, TILE, TriangleRaster, perspective_poly
 
 f32, i32 = ti.f32, ti.i32
 vec3 = ti.types.vector(3, f32)
