@@ -7,7 +7,7 @@ depth* z = (x - position) . forward of any opaque surface covering its centre.
 
 Depth pass: `render_shadow(vertices, triangles, tri_material, n_triangles)` takes the same
 field set as Rasterizer.render (material 0 = skip) and draws it with the scene's one triangle
-rasterizer (raster.TriangleRaster, MODE_SPOT): the light is a perspective view (the camera's
+rasterizer (triangles.TriangleRaster, MODE_SPOT): the light is a perspective view (the camera's
 projection and near clipping at `near`), both windings are drawn (shadows come from both
 sides), 1/z is interpolated linearly in screen space (perspective-correct) and the depth is
 stored with atomic_min on the float bits (positive floats order like their bits). Its work
