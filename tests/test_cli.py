@@ -188,7 +188,10 @@ def test_run_headless_screenshot(tmp_path):
 
 
 def free_display():
-    for n in range(90, 200):
+    # each parallel test worker (gw0, gw1, ...) looks in its own range: no two race for one
+    worker = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0").lstrip("gw") or 0)
+    first = 90 + 20 * worker
+    for n in range(first, first + 20):
         if not os.path.exists(f"/tmp/.X11-unix/X{n}") and not os.path.exists(f"/tmp/.X{n}-lock"):
             return n
     pytest.skip("no free X display number")
