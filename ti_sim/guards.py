@@ -20,6 +20,9 @@ scene was given (its state after the first substep since a reset, plus every bal
 since; at least the energy of lifting the object by one element radius) stops the run: a
 divergence that stays finite. The violent inputs of bench stress peak at 0.96 of the budget."""
 
+REDUCE_BLOCK = 256
+"""Elements (bonds, debris pieces) one thread sums in the fixed-order reduction."""
+
 TOTALS = ("kinetic", "bond", "contact", "gravity", "mass_elements", "mass_debris")
 COUNTS = ("alive", "asleep", "intact", "grid_overflow", "crushed", "debris_spawned",
           "debris_overflow") + tuple("broken_" + m for m in bondlib.MODES)
@@ -51,6 +54,11 @@ class Guards:
         self.nonfinite_time = ti.field(ti.f32, ())
         self.totals = ti.field(ti.f32, len(TOTALS))
         self.counts = ti.field(ti.i32, len(COUNTS))
+        blocks = lambda count: max(1, -(-count // REDUCE_BLOCK))  # noqa: E731
+        self.element_part = ti.Vector.field(4, ti.f32, blocks(model.n_elements))
+        self.bond_part = ti.field(ti.f32, blocks(model.n_bonds))
+        if debris is not None:
+            self.debris_part = ti.field(ti.f32, blocks(debris.capacity))
         self.energy_budget = None  # J; set after the first substep since a reset
         self.driven = False
 
@@ -80,34 +88,59 @@ class Guards:
     # ------------------------------------------------------------------ the reduction
     @ti.kernel
     def reduce(self):
+        """Totals and counts of the current state. Float sums run in a fixed order (blocks of
+        REDUCE_BLOCK in index order, each summed by one thread, then the blocks in order), so
+        the figures repeat bit for bit whatever the thread count; counts are integers."""
         s, m = self.state, self.model
-        for k in self.totals:
-            self.totals[k] = 0.0
         for k in self.counts:
             self.counts[k] = 0
-        for i in s.u:
-            self.counts[0] += s.alive[i]
-            if ti.static(self.sleeping):
-                self.counts[1] += s.asleep[i] * (1 - m.kinematic[i])
-            self.totals[4] += m.mass[i] * s.alive[i]
-            self.totals[0] += s.kinetic[i]
-            self.totals[2] += s.contact_energy[i]
-            self.totals[3] += s.gravity_energy[i]
-        for p in s.proj_x:
-            if s.proj_active[p]:
-                self.totals[0] += s.proj_kinetic[p]
-        for b in range(m.n_bonds):
-            self.totals[1] += s.bond_energy[b]
-            if s.bond_state[b] == bondlib.INTACT:
-                self.counts[2] += 1
-        for _ in range(1):
+        n, nb = ti.static(m.n_elements, m.n_bonds)
+        for blk in range((n + REDUCE_BLOCK - 1) // REDUCE_BLOCK):
+            part = ti.math.vec4(0.0)  # kinetic, contact, gravity energy, live mass
+            alive, asleep = 0, 0
+            for i in range(blk * REDUCE_BLOCK, ti.min(n, (blk + 1) * REDUCE_BLOCK)):
+                alive += s.alive[i]
+                if ti.static(self.sleeping):
+                    asleep += s.asleep[i] * (1 - m.kinematic[i])
+                part += ti.math.vec4(s.kinetic[i], s.contact_energy[i], s.gravity_energy[i], m.mass[i] * s.alive[i])
+            self.element_part[blk] = part
+            ti.atomic_add(self.counts[0], alive)
+            ti.atomic_add(self.counts[1], asleep)
+        for blk in range((nb + REDUCE_BLOCK - 1) // REDUCE_BLOCK):
+            energy, intact = 0.0, 0
+            for b in range(blk * REDUCE_BLOCK, ti.min(nb, (blk + 1) * REDUCE_BLOCK)):
+                energy += s.bond_energy[b]
+                intact += 1 if s.bond_state[b] == bondlib.INTACT else 0
+            self.bond_part[blk] = energy
+            ti.atomic_add(self.counts[2], intact)
+        if ti.static(self.crushing):
+            for blk in range((self.debris.live_count() + REDUCE_BLOCK - 1) // REDUCE_BLOCK):
+                mass = 0.0
+                for k in range(blk * REDUCE_BLOCK, ti.min(self.debris.live_count(), (blk + 1) * REDUCE_BLOCK)):
+                    mass += self.debris.mass[k]
+                self.debris_part[blk] = mass
+        for _ in range(1):  # serial: the blocks in order
+            part = ti.math.vec4(0.0)
+            for blk in range((n + REDUCE_BLOCK - 1) // REDUCE_BLOCK):
+                part += self.element_part[blk]
+            kinetic = part[0]
+            for p in range(s.n_projectiles):
+                if s.proj_active[p]:
+                    kinetic += s.proj_kinetic[p]
+            bond = 0.0
+            for blk in range((nb + REDUCE_BLOCK - 1) // REDUCE_BLOCK):
+                bond += self.bond_part[blk]
+            self.totals[0], self.totals[1], self.totals[2], self.totals[3] = kinetic, bond, part[1], part[2]
+            self.totals[4] = part[3]
+            self.totals[5] = 0.0
             self.counts[3] = self.grid.overflow[None]
             for k in ti.static(range(len(bondlib.MODES))):
                 self.counts[7 + k] = s.broken_count[k + 1]
-        if ti.static(self.crushing):
-            for k in range(self.debris.live_count()):
-                self.totals[5] += self.debris.mass[k]
-            for _ in range(1):
+            if ti.static(self.crushing):
+                debris = 0.0
+                for blk in range((self.debris.live_count() + REDUCE_BLOCK - 1) // REDUCE_BLOCK):
+                    debris += self.debris_part[blk]
+                self.totals[5] = debris
                 self.counts[4] = s.crushed_count[None]
                 self.counts[5] = self.debris.count[None]
                 self.counts[6] = self.debris.overflow[None]
@@ -166,7 +199,7 @@ class Guards:
     def applies(self) -> bool:
         """Whether the energy bound applies: not while a kinematic element is driven (it does
         work) or damping relaxes the object."""
-        return not self.driven and self.model.global_damping[None] == 0.0
+        return not self.driven and self.model.damping_rate == 0.0
 
     def check_energy(self, energy: float, time: float, dt_limit: float):
         """Raise SimulationError when `energy` (J, the frame's total) grew past the budget (see

@@ -426,7 +426,7 @@ class Integrator:
             if ti.static(self.model.solver.ground):  # last, so that a push out of a body never sinks it
                 if d.x[k][1] < 0.0:
                     d.x[k][1] = 0.0
-                    d.bounce(k, vec3(0.0, 1.0, 0.0), vec3(0.0), self.model.material.restitution,
+                    d.bounce(k, vec3(0.0, 1.0, 0.0), vec3(0.0), self.model.restitution[None],
                              self.model.friction[None])
             d.settle_check(k, self.crush.sleep_speed)
         if k == 0:
@@ -453,7 +453,7 @@ class Integrator:
                     normal = delta / dist
                     arm = normal * self.model.radius[j]
                     d.x[k] = centre + arm
-                    d.bounce(k, normal, s.v[j] + s.w[j].cross(arm), self.model.material.restitution,
+                    d.bounce(k, normal, s.v[j] + s.w[j].cross(arm), self.model.restitution[None],
                              self.model.friction[None])
         return touching
 
@@ -472,7 +472,7 @@ class Integrator:
                     if ti.static(respond):
                         normal = delta / dist
                         d.x[k] = s.proj_x[q] + normal * s.proj_radius[q]
-                        d.bounce(k, normal, s.proj_v[q], self.model.material.restitution, self.model.friction[None])
+                        d.bounce(k, normal, s.proj_v[q], self.model.restitution[None], self.model.friction[None])
         reach = self.model.max_radius + 0.5 * self.grid.skin  # elements sit within skin / 2 of their cell
         if ti.static(respond):
             touching = self.grid.walk(d.x[k], reach, self._debris_bounce, k, touching)

@@ -25,6 +25,8 @@ Fields (N elements, B bonds; float32 unless said, SI units):
 | limit | (B, 4) | break limits: tensile strain, shear strain, bending and twist angle (rad) |
 | volume, element_size, crush_threshold | (N,) | crushing only: m^3, m, J |
 """
+import dataclasses
+
 import numpy as np
 import taichi as ti
 
@@ -42,6 +44,7 @@ class Model:
         self._mass_properties = mass, inertia
         kin = np.zeros(n, bool) if kinematic is None else np.asarray(kinematic, bool)
         self.strength_scale = strength_scale
+        self.contacts = material
         consts = self._derive(material)
         self.n_elements, self.n_bonds = n, len(consts["pair"])
         self.total_mass = float(mass.sum())
@@ -84,6 +87,7 @@ class Model:
         # run-time parameters (0-D, so sliders never recompile)
         self.gravity = ti.Vector.field(3, f32, ())
         self.youngs_modulus = ti.field(f32, ())
+        self.restitution = ti.field(f32, ())
         self.contact_zeta = ti.field(f32, ())
         self.friction = ti.field(f32, ())
         self.global_damping = ti.field(f32, ())
@@ -120,10 +124,19 @@ class Model:
         """The bond constants of `material` on this packing, and from them the stable step
         bound (dt_limit), the solver's substep (dt_max) and the figures behind them."""
         mass, inertia = self._mass_properties
-        solver = self.solver
         consts = bondlib.bond_constants(self.packing, material, mass, inertia, self.strength_scale)
-        self.omega_max, self.gamma_max = bondlib.stability_limits(self.packing, consts, mass, inertia, material,
-                                                                  ground=solver.ground)
+        self._bond_constants = consts
+        self._bound_step(material)
+        self.material = material
+        return consts
+
+    def _bound_step(self, contacts):
+        """omega_max, gamma_max, dt_limit and dt_max for the bonds as built and contacts of the
+        material `contacts` (its E and restitution)."""
+        mass, inertia = self._mass_properties
+        solver = self.solver
+        self.omega_max, self.gamma_max = bondlib.stability_limits(self.packing, self._bond_constants, mass, inertia,
+                                                                  contacts, ground=solver.ground)
         self.dt_limit = float(bondlib.stable_step(self.omega_max, self.gamma_max))
         """The stable step bound of this material and packing, s."""
         if solver.dt is not None and solver.dt > self.dt_limit:
@@ -132,8 +145,7 @@ class Model:
                               f"{self.dt_limit:.3g} s or leave dt unset to sub-step automatically.")
         self.dt_max = solver.dt if solver.dt is not None else solver.dt_safety * self.dt_limit
         """The solver's substep, s: solver.dt, or dt_safety times the bound."""
-        self.material = material
-        return consts
+        self.contacts = contacts
 
     def set_material(self, material):
         """Another material of the same density on the same packing, without a recompile:
@@ -150,16 +162,32 @@ class Model:
     def set_parameters(self, gravity=None, youngs_modulus=None, restitution=None, friction=None,
                        global_damping=None):
         """Run-time knobs; each left None returns to its config value. Contact stiffness
-        follows E; bonds keep their own."""
+        follows E; bonds keep their own. A new E or restitution changes the contacts' terms of
+        the stable step bound, so dt_limit and dt_max are computed again for them (a fixed
+        solver.dt above the new bound raises ConfigError and changes nothing)."""
         m, s = self.material, self.solver
+        e_young = youngs_modulus if youngs_modulus is not None else m.youngs_modulus
+        e = restitution if restitution is not None else m.restitution
+        if (e_young, e) != (self.contacts.youngs_modulus, self.contacts.restitution):
+            self._bound_step(dataclasses.replace(m, youngs_modulus=e_young, restitution=e))
         self.gravity[None] = gravity if gravity is not None else s.gravity
-        self.youngs_modulus[None] = youngs_modulus if youngs_modulus is not None else m.youngs_modulus
-        self.contact_zeta[None] = restitution_damping_ratio(restitution if restitution is not None
-                                                            else m.restitution)
+        self.youngs_modulus[None] = e_young
+        self.restitution[None] = e
+        self.contact_zeta[None] = restitution_damping_ratio(e)
         self.friction[None] = friction if friction is not None else m.friction
-        self.global_damping[None] = global_damping if global_damping is not None else s.global_damping
+        self.damping_rate = global_damping if global_damping is not None else s.global_damping
+        """1/s, the global damping (a host copy: the energy guard reads it every substep)."""
+        self.global_damping[None] = self.damping_rate
         self.sleep_speed[None] = s.sleep_speed
         self.breakable[None] = 1
+
+    def relax(self, damping_rate: float):
+        """Settling: bonds unbreakable, global damping at `damping_rate` 1/s, no sleeping
+        (damped motion is slow long before it has converged); set_parameters() ends it."""
+        self.breakable[None] = 0
+        self.damping_rate = damping_rate
+        self.global_damping[None] = damping_rate
+        self.sleep_speed[None] = 0.0
 
     def set_strength_scale(self, scale):
         """New per-bond multipliers p of the break limits, (B,) or None for p = 1; no recompile."""

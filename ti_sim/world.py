@@ -172,9 +172,7 @@ class World:
         being dropped into its own weight, whose dynamic overshoot would break its base.
         Returns the settled displacements and orientations and the largest residual speed."""
         m = self.model
-        m.breakable[None] = 0
-        m.global_damping[None] = damping_rate
-        m.sleep_speed[None] = 0.0  # damped motion is slow long before it has converged
+        m.relax(damping_rate)
         self.advance(duration)
         m.set_parameters()
         s = self.state
