@@ -16,7 +16,7 @@ import numpy as np
 import taichi as ti
 
 from scenes import SCENES
-from ti_sim.config import SimulationError
+from ti_sim.config import ConfigError, SimulationError
 
 from app.shot import Shot
 from ti_render.output import FrameWriter
@@ -163,7 +163,11 @@ class WindowApp:
             st["restitution"] = g.slider_float("restitution", st["restitution"], 0.05, 1.0)
             st["friction"] = g.slider_float("friction", st["friction"], 0.0, 1.5)
             if (st["restitution"], st["friction"]) != contact:   # field writes only on a change
-                self.shot.world.set_parameters(restitution=st["restitution"], friction=st["friction"])
+                try:  # the stable step follows the contacts; a fixed solver.dt may not allow it
+                    self.shot.world.set_parameters(restitution=st["restitution"], friction=st["friction"])
+                except ConfigError as err:
+                    st["restitution"], st["friction"] = contact
+                    print(f"warning: {err}", file=sys.stderr, flush=True)
             g.text("dust renderer (live):")
             if g.button(f"volume: {st['volume']}"):
                 st["volume"] = "slices" if st["volume"] == "hull" else "hull"

@@ -293,3 +293,31 @@ def test_slowly_loaded_sleeper_wakes(cpu):
     # quasi-static: displacement grows linearly along the bar towards the pulled end
     expected = stretch[-1] * np.arange(n) / (n - 1)
     assert np.abs(stretch[1:-1] - expected[1:-1]).max() < 0.1 * stretch[-1], stretch
+
+
+def test_live_contact_changes_recompute_the_stable_step(cpu):
+    """set_parameters(restitution=..., youngs_modulus=...) changes the contact terms of the
+    step bound: the substep equals that of a world built with those contacts (the bound's
+    closed form, bonds as built), and a fixed dt above the new bound is refused."""
+    import dataclasses
+    from ti_sim import bonds as bondlib
+    body = lattice((4, 2, 2), 0.05)
+    material = MaterialConfig()
+    world = World(body, material, SolverConfig())
+    before = world.dt_max
+    world.set_parameters(restitution=0.05)  # more contact damping: a smaller stable step
+    rebuilt = World(body, dataclasses.replace(material, restitution=0.05), SolverConfig())
+    assert world.dt_max == rebuilt.dt_max < before, (world.dt_max, rebuilt.dt_max, before)
+    world.set_parameters(youngs_modulus=4.0 * material.youngs_modulus)
+    mass, inertia = bondlib.element_mass_properties(body.volumes, material.density)
+    consts = bondlib.bond_constants(body, material, mass, inertia)
+    stiff = dataclasses.replace(material, youngs_modulus=4.0 * material.youngs_modulus)
+    omega, gamma = bondlib.stability_limits(body, consts, mass, inertia, stiff)
+    assert world.dt_limit == pytest.approx(float(bondlib.stable_step(omega, gamma)), rel=1e-12)
+    world.set_parameters()
+    assert world.dt_max == before, "back to the built contacts, back to the built step"
+    fixed = World(body, material, SolverConfig(dt=0.99 * before))
+    limit = fixed.dt_limit
+    with pytest.raises(ConfigError, match="above the stable limit"):
+        fixed.set_parameters(restitution=0.05)
+    assert fixed.dt_max == 0.99 * before and fixed.dt_limit == limit, "a refused change changed the step"

@@ -66,15 +66,17 @@ def test_fast_impact_hits_with_bounded_energy(cpu, factor):
 
 
 def test_pile_dropped_from_height_keeps_energy_bounded(cpu):
+    """Bounded means the run went to its end with the energy within the margin: a run that
+    the guards stopped does not count."""
     r = cases.case_pile("small")
     assert r["state_finite"], describe(r)
-    assert r["passes"], describe(r)
+    assert r["outcome"] == "bounded", describe(r)
 
 
 def test_half_overlapping_elements_keep_energy_bounded(cpu):
     r = cases.case_overlap("small")
     assert r["elastic_in"] > 0.5 * r["energy_in"], "the start should be dominated by the overlap energy"
-    assert r["passes"], describe(r)
+    assert r["outcome"] == "bounded", describe(r)
 
 
 def test_projectile_inside_the_object_at_start(cpu):

@@ -43,11 +43,11 @@ class DebrisPool:
         self.steps[None] = 0
 
     @ti.func
-    def add(self, position, velocity, orientation, spin, size, mass, parent):
-        """A new piece, or -1 when the pool is full (the caller sends its mass to dust)."""
-        slot = ti.atomic_add(self.count[None], 1)
-        result = -1
-        if slot < self.capacity:
+    def put(self, slot, position, velocity, orientation, spin, size, mass, parent):
+        """A new piece in `slot` (handed out by the caller); False, and counted as overflow,
+        when the slot is past the pool's end (the caller sends its mass to dust)."""
+        fits = slot < self.capacity
+        if fits:
             self.x[slot] = position
             self.v[slot] = velocity
             self.q[slot] = orientation
@@ -57,10 +57,9 @@ class DebrisPool:
             self.parent[slot] = parent
             self.state[slot] = AWAKE
             self.still[slot] = 0
-            result = slot
         else:
             ti.atomic_add(self.overflow[None], 1)
-        return result
+        return fits
 
     @ti.func
     def live_count(self):

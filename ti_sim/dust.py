@@ -98,6 +98,8 @@ class DustGrid(PressureProjection):
         self.mass_advection_error = ti.field(f32, ())
         self.mass_scratch = ti.field(f32, 3)  # before advection, booked outflow, after advection
         self.mass_total = ti.field(f32, ())
+        self.slab_sum = ti.field(f32, self.dims[0])  # _ordered_sum's partial sums
+        self.cell_scratch = ti.field(f32, self.dims)  # a per-cell term to be summed in order
 
     # ------------------------------------------------------------------ geometry helpers
     @ti.func
@@ -186,6 +188,24 @@ class DustGrid(PressureProjection):
         stencil instead of three staggered ones keeps the advection kernels small."""
         mid = x + 0.5 * dt * self._centre_velocity_at(x)
         return x + dt * self._centre_velocity_at(mid)
+
+    # ------------------------------------------------------------------ ordered sums
+    @ti.func
+    def _ordered_sum(self, field: ti.template(), out: ti.template(), slot: ti.template()):
+        """out[slot] = the sum of `field` over the cells in a fixed order: x-slabs in parallel,
+        each summed by one thread, then the slabs in order. Float sums of the ledger and of
+        the mass-conserving rescale then repeat bit for bit whatever the thread count (two
+        top-level loops: call it from a kernel's top level)."""
+        for i in range(ti.static(self.dims[0])):
+            acc = 0.0
+            for j, k in ti.ndrange(ti.static(self.dims[1]), ti.static(self.dims[2])):
+                acc += field[i, j, k]
+            self.slab_sum[i] = acc
+        for _ in range(1):
+            total = 0.0
+            for i in range(ti.static(self.dims[0])):
+                total += self.slab_sum[i]
+            out[slot] = total
 
     # ------------------------------------------------------------------ public funcs
     @ti.func
@@ -304,6 +324,7 @@ class DustGrid(PressureProjection):
 
     @ti.kernel
     def _mark_solids(self, model: ti.template(), state: ti.template()):
+        ti.loop_config(serialize=True)  # overlapping bodies add their velocities in one order
         for i in range(model.n_elements):
             if state.alive[i] != 0:  # crushed elements no longer block the air
                 self._cover_sphere(model.rest_position[i] + state.u[i], model.radius[i], state.v[i])
@@ -341,20 +362,20 @@ class DustGrid(PressureProjection):
                     if src > 0.0:
                         rho, src, mom = rho / n, src / n, mom / n
                         self.velocity[I][d] = (rho * self.velocity[I][d] + mom) / (rho + src)
+        self._ordered_sum(self.source_mass, self.mass_scratch, 0)
+        for _ in range(1):
+            self.mass_injected[None] += self.mass_scratch[0]
         for c in ti.grouped(self.density):
             m = self.source_mass[c]
             if m != 0.0:
                 self.density[c] += m * inv_v
-                self.mass_injected[None] += m
             self.source_mass[c] = 0.0
             self.source_momentum[c] = vec3(0.0)
 
     # ------------------------------------------------------------------ kernels: advection
     @ti.kernel
     def _sum_density(self, field: ti.template()):
-        self.mass_total[None] = 0.0
-        for c in ti.grouped(field):
-            self.mass_total[None] += field[c]
+        self._ordered_sum(field, self.mass_total, None)
 
     @ti.kernel
     def _advect_density(self, dt: f32):
@@ -362,10 +383,8 @@ class DustGrid(PressureProjection):
         backward rho_b from rho_f, rho_new = rho_f + (rho - rho_b) / 2 clamped to the min/max
         of the 8 samples around the back-traced point (no new extrema, so rho >= 0)."""
         volume = ti.static(self.cell_volume)
-        for k in range(3):
-            self.mass_scratch[k] = 0.0
+        self._ordered_sum(self.density, self.mass_scratch, 0)
         for c in ti.grouped(self.density):
-            self.mass_scratch[0] += self.density[c]
             x = self._trace(self._cell_centre(c), -dt)
             self.departure[c] = x
             value, lo, hi = self._sample_density(self.density, x)
@@ -382,8 +401,11 @@ class DustGrid(PressureProjection):
                         f = c
                         f[a] += 1
                         flux += ti.max(self.velocity[f][a], 0.0)
+            out = 0.0
             if flux > 0.0 and self.solid[c] == 0:
-                self.mass_scratch[1] += self.density[c] * flux * dt * ti.static(1.0 / self.h)
+                out = self.density[c] * flux * dt * ti.static(1.0 / self.h)
+            self.cell_scratch[c] = out
+        self._ordered_sum(self.cell_scratch, self.mass_scratch, 1)
         for c in ti.grouped(self.density):
             value, lo, hi = self._sample_density(self.density_forward,
                                                  self._trace(self._cell_centre(c), dt))
@@ -393,7 +415,7 @@ class DustGrid(PressureProjection):
             corrected = self.density_forward[c] + 0.5 * (self.density[c] - self.density_backward[c])
             corrected = ti.max(ti.math.clamp(corrected, lo, hi), 0.0)
             self.density_backward[c] = corrected
-            self.mass_scratch[2] += corrected
+        self._ordered_sum(self.density_backward, self.mass_scratch, 2)
         for _ in range(1):
             before, outflow, after = self.mass_scratch[0], self.mass_scratch[1], self.mass_scratch[2]
             outflow = ti.min(outflow, before)
@@ -528,7 +550,8 @@ class DustGrid(PressureProjection):
     @ti.kernel
     def _dissipate(self, keep: f32):
         """Settling: rho *= exp(-dissipation dt) (= keep); the removed mass is booked, kg."""
+        self._ordered_sum(self.density, self.mass_scratch, 0)
+        for _ in range(1):
+            self.mass_removed_by_dissipation[None] += self.mass_scratch[0] * (1.0 - keep) * ti.static(self.cell_volume)
         for c in ti.grouped(self.density):
-            rho = self.density[c]
-            self.mass_removed_by_dissipation[None] += rho * (1.0 - keep) * ti.static(self.cell_volume)
-            self.density[c] = rho * keep
+            self.density[c] *= keep

@@ -28,7 +28,8 @@ class Integrator:
     grid, the guards, and optionally a debris pool and a dust grid (its sources)."""
 
     STAGES = ("decide", "grid_clear", "grid_insert", "grid_sort", "neighbor_lists", "sleep", "bonds",
-              "element_forces", "projectile_forces", "integrate", "crush", "debris")
+              "crack_dust", "element_forces", "projectile_forces", "integrate", "crush_count", "crush_slots",
+              "crush", "crush_dust", "debris")
     """The stages of one substep, in order; each is `stage_<name>(dt, t, debris_dt)`."""
 
     def __init__(self, model, state, grid, guards, crush=None, debris=None, dust=None, seed=0):
@@ -37,6 +38,15 @@ class Integrator:
         self.crush, self.debris, self.dust, self.seed = crush, debris, dust, seed
         self.crushing, self.has_dust = crush is not None, dust is not None  # ti.static flags
         self.sleeping = hasattr(state, "asleep")
+        n, nb = model.n_elements, max(model.n_bonds, 1)
+        if self.has_dust:
+            self.crack_dust = ti.field(ti.f32, nb)  # kg of powder from bond b's crack this substep
+            self.cracked = ti.field(ti.i32, ())     # some bond broke this substep
+        if self.crushing:
+            self.crush_due = ti.field(ti.i32, ())     # some element crushes this substep
+            self.crush_pieces = ti.field(ti.i32, n)   # its debris pieces
+            self.crush_first = ti.field(ti.i32, n)    # its first debris slot
+            self.crush_dust = ti.field(ti.f32, n)     # kg of its mass that becomes dust
         self.stages = tuple(getattr(self, "stage_" + name) for name in self.STAGES)
         self._separate = None
 
@@ -216,9 +226,9 @@ class Integrator:
                     mode = bondlib.CRUSH
                 if mode != 0:
                     if ti.static(self.has_dust):
-                        if mode != bondlib.CRUSH:  # powder from the new crack faces
-                            self.dust.deposit(0.5 * (self.position(i) + self.position(j)),
-                                              self.dust.config.dust_per_joule * energy, 0.5 * (s.v[i] + s.v[j]))
+                        if mode != bondlib.CRUSH:  # powder from the new crack faces (crack_dust)
+                            self.crack_dust[b] = self.dust.config.dust_per_joule * energy
+                            self.cracked[None] = 1
                     s.bond_state[b] = mode
                     force, torque_i, torque_j, energy = vec3(0.0), vec3(0.0), vec3(0.0), 0.0
                     ti.atomic_add(s.broken_count[mode], 1)
@@ -232,6 +242,21 @@ class Integrator:
             s.bond_torque_i[b] = torque_i
             s.bond_torque_j[b] = torque_j
             s.bond_energy[b] = energy
+
+    @ti.func
+    def stage_crack_dust(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
+        # serial, in bond order: the grid's float sums then repeat whatever the thread count
+        if ti.static(self.has_dust):
+            m, s = self.model, self.state
+            for _ in range(1):
+                if self.cracked[None]:
+                    for b in range(m.n_bonds):
+                        if self.crack_dust[b] > 0.0:
+                            i, j = m.bond_pair[b][0], m.bond_pair[b][1]
+                            self.dust.deposit(0.5 * (self.position(i) + self.position(j)), self.crack_dust[b],
+                                              0.5 * (s.v[i] + s.v[j]))
+                            self.crack_dust[b] = 0.0
+                    self.cracked[None] = 0
 
     @ti.func
     def stage_element_forces(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
@@ -257,6 +282,7 @@ class Integrator:
             if ti.static(self.crushing):
                 if s.alive[i] and not m.kinematic[i] and stored > m.crush_threshold[i]:
                     s.crush_pending[i] = 1
+                    self.crush_due[None] = 1  # every writer stores 1: no atomic needed
                     s.crush_top_size[i] = crushing.top_size_ti(
                         stored, m.volume[i], m.element_size[i], self.crush.distribution_modulus,
                         self.crush.finest_size, self.crush.surface_energy)
@@ -346,17 +372,64 @@ class Integrator:
                 s.proj_x[p] += dt * v_new
 
     @ti.func
-    def stage_crush(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
+    def stage_crush_count(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
         if ti.static(self.crushing):
-            for i in self.state.u:
-                if self.state.crush_pending[i] and self.state.alive[i]:
-                    self.crush_element(i)
+            s = self.state
+            for i in s.u:
+                if self.crush_due[None]:
+                    pieces = 0
+                    if s.crush_pending[i] and s.alive[i]:
+                        pieces, _ = self.crush_element(i, False)
+                    self.crush_pieces[i] = pieces
 
     @ti.func
-    def crush_element(self, i):
-        """Turn element i into Gaudin-Schuhmann debris and dust; its mass is spent exactly:
-        the dust share M (x_dust / x_max)^m, then pieces drawn from the piece-count density
-        until the rest is used (the last piece takes what remains)."""
+    def stage_crush_slots(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
+        # serial prefix sum in element order: every piece's slot is the same on every run
+        if ti.static(self.crushing):
+            for _ in range(1):
+                if self.crush_due[None]:
+                    first = self.debris.count[None]
+                    for i in range(self.model.n_elements):
+                        self.crush_first[i] = first
+                        first += self.crush_pieces[i]
+                    self.debris.count[None] = first
+
+    @ti.func
+    def stage_crush(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
+        if ti.static(self.crushing):
+            s = self.state
+            for i in s.u:
+                if self.crush_due[None]:
+                    if s.crush_pending[i] and s.alive[i]:
+                        _, self.crush_dust[i] = self.crush_element(i, True)
+                        s.alive[i] = 0
+                        s.crush_pending[i] = 0
+                        ti.atomic_add(s.crushed_count[None], 1)
+                        self.grid.drift_exceeded[None] = 1  # drop it from the neighbour lists
+
+    @ti.func
+    def stage_crush_dust(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
+        # serial, in element order: the dust ledger and the grid's sources repeat bit for bit
+        if ti.static(self.crushing):
+            s = self.state
+            for _ in range(1):
+                if self.crush_due[None]:
+                    for i in range(self.model.n_elements):
+                        dust = self.crush_dust[i]
+                        if dust > 0.0:
+                            s.mass_to_dust[None] += dust
+                            if ti.static(self.has_dust):
+                                self.dust.deposit(self.position(i), dust, s.v[i])
+                            self.crush_dust[i] = 0.0
+                    self.crush_due[None] = 0
+
+    @ti.func
+    def crush_element(self, i, place: ti.template()):
+        """Element i as Gaudin-Schuhmann debris and dust: (debris pieces, kg of dust). Its mass
+        is spent exactly: the dust share M (x_dust / x_max)^m, then pieces drawn from the
+        piece-count density until the rest is used (the last piece takes what remains). The
+        draws are keyed by (element, ordinal, seed), so counting (place=False) and placing
+        (place=True, from slot crush_first[i]; a piece past the pool's end is dust) agree."""
         m_exp, x_dust = ti.static(self.crush.distribution_modulus, self.crush.dust_size)
         m, s, seed = self.model, self.state, self.seed
         total = m.mass[i]
@@ -367,7 +440,7 @@ class Integrator:
             dust = total * ti.pow(x_dust / x_max, m_exp)
         budget = total - dust
         xi, vi, wi, qi, ri = self.position(i), s.v[i], s.w[i], s.q[i], m.radius[i]
-        k = 0
+        k, pieces = 0, 0
         while budget > 0.0 and k < MAX_PIECES_PER_ELEMENT:
             u = crushing.hash_uniform(i, k, seed)
             x = crushing.piece_size_ti(u, m_exp, x_dust, x_max)
@@ -379,23 +452,20 @@ class Integrator:
             if x < x_dust:
                 dust += piece
             else:
-                offset = vec3(crushing.hash_uniform(i, k, seed + 1), crushing.hash_uniform(i, k, seed + 2),
-                              crushing.hash_uniform(i, k, seed + 3)) * 2.0 - 1.0
-                offset *= 0.7 * ri / ti.max(1.0, offset.norm())  # inside the element's sphere
-                spin = wi + 10.0 * (vec3(crushing.hash_uniform(i, k, seed + 4),
-                                         crushing.hash_uniform(i, k, seed + 5),
-                                         crushing.hash_uniform(i, k, seed + 6)) - 0.5)
-                if self.debris.add(xi + offset, vi + wi.cross(offset), qi, spin, x, piece, i) < 0:
-                    dust += piece  # pool full: merged into dust, counted as overflow
+                if ti.static(place):
+                    offset = vec3(crushing.hash_uniform(i, k, seed + 1), crushing.hash_uniform(i, k, seed + 2),
+                                  crushing.hash_uniform(i, k, seed + 3)) * 2.0 - 1.0
+                    offset *= 0.7 * ri / ti.max(1.0, offset.norm())  # inside the element's sphere
+                    spin = wi + 10.0 * (vec3(crushing.hash_uniform(i, k, seed + 4),
+                                             crushing.hash_uniform(i, k, seed + 5),
+                                             crushing.hash_uniform(i, k, seed + 6)) - 0.5)
+                    if not self.debris.put(self.crush_first[i] + pieces, xi + offset, vi + wi.cross(offset), qi,
+                                           spin, x, piece, i):
+                        dust += piece  # pool full: merged into dust, counted as overflow
+                pieces += 1
             k += 1
         dust += budget  # pieces beyond the per-element cap
-        ti.atomic_add(s.mass_to_dust[None], dust)
-        if ti.static(self.has_dust):
-            self.dust.deposit(xi, dust, vi)
-        s.alive[i] = 0
-        s.crush_pending[i] = 0
-        ti.atomic_add(s.crushed_count[None], 1)
-        self.grid.drift_exceeded[None] = 1  # drop it from the neighbour lists
+        return pieces, dust
 
     @ti.func
     def stage_debris(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
@@ -403,6 +473,9 @@ class Integrator:
             for k in range(self.debris.live_count()):
                 if debris_dt > 0.0:
                     self.step_debris(k, debris_dt)
+            for _ in range(1):  # after every piece has read it: the wake-check phase
+                if debris_dt > 0.0 and self.debris.live_count() > 0:
+                    self.debris.steps[None] += 1
 
     @ti.func
     def step_debris(self, k, dt):
@@ -429,8 +502,6 @@ class Integrator:
                     d.bounce(k, vec3(0.0, 1.0, 0.0), vec3(0.0), self.model.restitution[None],
                              self.model.friction[None])
             d.settle_check(k, self.crush.sleep_speed)
-        if k == 0:
-            d.steps[None] += 1
 
     @ti.func
     def _debris_touch(self, j, k, touching):

@@ -135,14 +135,16 @@ class Model:
         material `contacts` (its E and restitution)."""
         mass, inertia = self._mass_properties
         solver = self.solver
-        self.omega_max, self.gamma_max = bondlib.stability_limits(self.packing, self._bond_constants, mass, inertia,
-                                                                  contacts, ground=solver.ground)
-        self.dt_limit = float(bondlib.stable_step(self.omega_max, self.gamma_max))
-        """The stable step bound of this material and packing, s."""
-        if solver.dt is not None and solver.dt > self.dt_limit:
+        omega, gamma = bondlib.stability_limits(self.packing, self._bond_constants, mass, inertia, contacts,
+                                                ground=solver.ground)
+        limit = float(bondlib.stable_step(omega, gamma))
+        if solver.dt is not None and solver.dt > limit:
             raise ConfigError(f"solver.dt = {solver.dt:.3g} s is above the stable limit "
-                              f"{self.dt_limit:.3g} s of this material and packing; use at most "
-                              f"{self.dt_limit:.3g} s or leave dt unset to sub-step automatically.")
+                              f"{limit:.3g} s of this material and packing; use at most "
+                              f"{limit:.3g} s or leave dt unset to sub-step automatically.")
+        self.omega_max, self.gamma_max = omega, gamma
+        self.dt_limit = limit
+        """The stable step bound of this material and packing, s."""
         self.dt_max = solver.dt if solver.dt is not None else solver.dt_safety * self.dt_limit
         """The solver's substep, s: solver.dt, or dt_safety times the bound."""
         self.contacts = contacts

@@ -1,0 +1,103 @@
+"""Reruns repeat bit for bit on the CPU with every stage on: crushing, debris, dust and (through
+the command line) the spotlight, whatever the thread count and however many frames are asked.
+
+Each frame's fingerprint hashes the whole simulated state (element poses and velocities,
+bonds, projectiles, the debris pool, the dust grid's density and velocity, the sorted break
+log) and the per-frame figures of --stats. On Vulkan, reruns of the same program on the same
+device repeat bit for bit too (test_vulkan_reruns_are_bit_identical); the CPU and Vulkan
+backends are not compared bitwise, since their float code differs.
+"""
+import hashlib
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+FRAMES = 8
+
+
+def fingerprints(scene_name: str, frames: int, arch: str = "cpu", threads: int | None = None) -> list[str]:
+    """Per-frame hashes of the state and the stats of `scene_name`, simulated in a fresh process
+    (the thread count is fixed when Taichi starts)."""
+    code = f"""
+import hashlib, json, sys
+import numpy as np
+import taichi as ti
+ti.init(arch=ti.{arch}, offline_cache=True, log_level=ti.ERROR{f", cpu_max_num_threads={threads}" if threads else ""})
+from scenes import get_scene
+from ti_sim.build import build_simulation
+sim = build_simulation(get_scene({scene_name!r}), with_pieces=False)
+out = []
+for _ in range({frames}):
+    sim.step_frame(1.0 / 30.0)
+    h = hashlib.sha256()
+    for value in sim.world.read_state().values():
+        h.update(np.ascontiguousarray(value).tobytes())
+    log = sim.world.break_log()
+    for key in ("bond", "time", "position"):
+        h.update(np.ascontiguousarray(log[key]).tobytes())
+    if sim.debris is not None:
+        live = min(int(sim.debris.count[None]), sim.debris.capacity)
+        for name in ("x", "v", "q", "size", "mass", "parent", "state"):
+            h.update(getattr(sim.debris, name).to_numpy()[:live].tobytes())
+    if sim.dust is not None:
+        h.update(sim.dust.density.to_numpy().tobytes())
+        h.update(sim.dust.velocity.to_numpy().tobytes())
+        h.update(json.dumps(sim.dust.mass_balance(), sort_keys=True).encode())
+    h.update(repr(sim.world.stats()).encode())
+    out.append(h.hexdigest())
+print(json.dumps(out))
+"""
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.parametrize("scene_name", ["pillar", "wall"])
+def test_cpu_reruns_are_bit_identical_across_threads_and_lengths(scene_name):
+    """pillar crushes into debris and dust, wall cracks into dust: one thread against two, a
+    rerun, and a shorter run, frame by frame."""
+    two = fingerprints(scene_name, FRAMES, threads=2)
+    one = fingerprints(scene_name, FRAMES, threads=1)
+    again = fingerprints(scene_name, FRAMES // 2, threads=2)
+    assert len(set(two)) == FRAMES, "every frame should change the state"
+    differ = [k for k in range(FRAMES) if one[k] != two[k]]
+    assert not differ, f"{scene_name}: 1 and 2 threads differ from frame {differ[0]} on"
+    assert again == two[:FRAMES // 2], f"{scene_name}: a rerun of {FRAMES // 2} frames differs"
+
+
+def test_render_stats_and_export_repeat_with_the_spotlight(tmp_path):
+    """The spotlight scene (spotlight, dust, haze) through `render --stats --export`, on one
+    thread and on two: the same per-frame figures (all but the timings) and the same export."""
+    outputs = []
+    for threads in (1, 2):
+        folder = tmp_path / f"t{threads}"
+        folder.mkdir()
+        env = dict(os.environ, TI_CPU_MAX_NUM_THREADS=str(threads))
+        done = subprocess.run([sys.executable, os.path.join(ROOT, "main.py"), "render", "--scene", "spotlight",
+                               "--frames", "6", "--res", "96x54", "--out", str(folder / "f/"),
+                               "--stats", str(folder / "s.json"), "--export", str(folder / "e.npz")],
+                              cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
+        assert done.returncode == 0, done.stderr[-3000:]
+        frames = json.loads((folder / "s.json").read_text())["frames"]
+        for record in frames:
+            record.pop("ms")
+        export = np.load(folder / "e.npz")
+        outputs.append((frames, {key: hashlib.sha256(export[key].tobytes()).hexdigest() for key in export}))
+    (frames_1, export_1), (frames_2, export_2) = outputs
+    assert frames_1 == frames_2, "--stats figures differ between 1 and 2 threads"
+    assert export_1 == export_2, [key for key in export_1 if export_1[key] != export_2.get(key)]
+
+
+@pytest.mark.vulkan
+def test_vulkan_reruns_are_bit_identical():
+    """Two runs of pillar on Vulkan (Mesa's lavapipe here), frame by frame."""
+    from .conftest import vulkan_available
+    if not vulkan_available():
+        pytest.skip("no Vulkan driver on this machine")
+    first = fingerprints("pillar", 4, arch="vulkan")
+    assert first == fingerprints("pillar", 4, arch="vulkan"), "two Vulkan runs differ"
