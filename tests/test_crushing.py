@@ -1,5 +1,4 @@
 """Crushing (Rittinger + Gaudin-Schuhmann), the debris pool and mass conservation."""
-import math
 
 import numpy as np
 import pytest
