@@ -18,6 +18,7 @@ from app.backend import ARCHS, BackendError, init_taichi
 from bench import SUITES
 from scenes import DEFAULT_SCENE, SCENES, get_scene
 from ti_render.output import FrameWriter, OutputError, check_image_path, check_writable
+from ti_sim.cache import written_atomically
 from ti_sim.config import CONTROL_MODES, ConfigError, SimulationError, replace
 
 CAMERA_PRESETS = ("home", "front", "back", "side", "top")
@@ -140,7 +141,7 @@ def write_stats(path, shot, arch, seed, started, records, **extra):
     doc = {"scene": shot.scene.name, "arch": arch, "seed": seed, "res": list(shot.res),
            "fps": shot.fps, "wall_seconds": round(time.perf_counter() - started, 3),
            "config": scene_config(shot), "frames": records, **extra}
-    with open(path, "w") as f:
+    with written_atomically(path) as temp, open(temp, "w") as f:
         json.dump(doc, f, indent=1)
 
 

@@ -321,3 +321,37 @@ def test_live_contact_changes_recompute_the_stable_step(cpu):
     with pytest.raises(ConfigError, match="above the stable limit"):
         fixed.set_parameters(restitution=0.05)
     assert fixed.dt_max == 0.99 * before and fixed.dt_limit == limit, "a refused change changed the step"
+
+
+def test_no_device_read_inside_the_substep_loop(cpu, monkeypatch):
+    """advance() reads the device a fixed number of times per call (the NaN check, the guard's
+    first budget), never per substep: while settling (damped, unbreakable) as in free flight.
+    Counted on the host side of every field read."""
+    import importlib
+    field_module, matrix_module = importlib.import_module("taichi.lang.field"), importlib.import_module("taichi.lang.matrix")
+    reads = {"n": 0}
+
+    def counting(original):
+        def read(*args, **kwargs):
+            reads["n"] += 1
+            return original(*args, **kwargs)
+        return read
+
+    for cls in (field_module.ScalarField, matrix_module.MatrixField):
+        for name in ("__getitem__", "to_numpy"):
+            monkeypatch.setattr(cls, name, counting(getattr(cls, name)))
+    world = World(lattice((4, 2, 2), 0.05), MaterialConfig(), SolverConfig())
+    counts = {}
+    for mode in ("settling", "free"):
+        if mode == "settling":
+            world.model.relax(50.0)
+        else:
+            world.set_parameters()
+        for substeps in (4, 64):
+            world.reset()
+            world.advance(1e-6)  # the energy budget, read once per reset
+            reads["n"] = 0
+            world.advance(substeps * world.dt_max)
+            counts[(mode, substeps)] = reads["n"]
+    for mode in ("settling", "free"):
+        assert counts[(mode, 4)] == counts[(mode, 64)], f"device reads grow with the substeps: {counts}"

@@ -23,6 +23,8 @@ import struct
 
 import numpy as np
 
+from ti_sim.cache import written_atomically
+
 DUST_EVERY = 10
 
 
@@ -62,6 +64,8 @@ class Exporter:
             self.dust_density.append(w.dust.density.to_numpy())
 
     def close(self):
+        if not self.frames["time"]:
+            return  # nothing was captured (the run stopped in its first frame)
         if self.npz_path:
             self.write_npz(self.npz_path)
         if self.glb_dir:
@@ -92,7 +96,8 @@ class Exporter:
                 np.zeros((0,) + tuple(w.dust.dims), np.float32)
             out["dust_lower"] = np.asarray(w.dust.lower, np.float32)
             out["dust_cell"] = np.asarray([w.dust.h], np.float32)
-        np.savez_compressed(path, **out)
+        with written_atomically(path) as temp:
+            np.savez_compressed(temp, **out)
 
     # ------------------------------------------------------------------ glb
     def write_glb(self, path):
@@ -158,7 +163,7 @@ class Exporter:
                "animations": [{"name": self.shot.scene.name, "samplers": samplers, "channels": channels}]}
         text = json.dumps(doc, separators=(",", ":")).encode()
         text += b" " * (-len(text) % 4)
-        with open(path, "wb") as f:
+        with written_atomically(path) as temp, open(temp, "wb") as f:
             f.write(struct.pack("<4sII", b"glTF", 2, 12 + 8 + len(text) + 8 + len(blob)))
             f.write(struct.pack("<I4s", len(text), b"JSON"))
             f.write(text)

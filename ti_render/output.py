@@ -4,6 +4,8 @@ import os
 import imageio.v2 as imageio
 import numpy as np
 
+from ti_sim.cache import written_atomically
+
 VIDEO_EXTENSIONS = (".mp4", ".gif")
 
 
@@ -37,23 +39,28 @@ def check_writable(path: str) -> str:
 
 
 class FrameWriter:
-    """Appends (H, W, 3) uint8 frames to an mp4, a gif or numbered PNGs."""
+    """Appends (H, W, 3) uint8 frames to an mp4, a gif or numbered PNGs. A video is written
+    to a temporary file and renamed on close, each PNG likewise: a killed run leaves no torn
+    file under the output's name."""
 
     def __init__(self, path: str, fps: int):
         self.kind = check_writable(path)
         self.path, self.count = path, 0
-        if self.kind == "mp4":
-            # yuv420p plays everywhere; it needs even sizes, so odd ones are padded by one pixel
-            self.writer = imageio.get_writer(path, fps=fps, codec="libx264", quality=8,
-                                             pixelformat="yuv420p", macro_block_size=2)
-        elif self.kind == "gif":
-            self.writer = imageio.get_writer(path, mode="I", duration=1000.0 / fps, loop=0)
-        else:
-            self.writer = None
+        self.writer = None
+        if self.kind != "png":
+            self._atomic = written_atomically(path)
+            temp = self._atomic.__enter__()
+            if self.kind == "mp4":
+                # yuv420p plays everywhere; it needs even sizes, so odd ones are padded by one pixel
+                self.writer = imageio.get_writer(temp, fps=fps, codec="libx264", quality=8,
+                                                 pixelformat="yuv420p", macro_block_size=2)
+            else:
+                self.writer = imageio.get_writer(temp, mode="I", duration=1000.0 / fps, loop=0)
 
     def append(self, rgb8: np.ndarray):
         if self.writer is None:
-            imageio.imwrite(os.path.join(self.path, f"frame_{self.count:05d}.png"), rgb8)
+            with written_atomically(os.path.join(self.path, f"frame_{self.count:05d}.png")) as temp:
+                imageio.imwrite(temp, rgb8)
         else:
             self.writer.append_data(rgb8)
         self.count += 1
@@ -61,6 +68,8 @@ class FrameWriter:
     def close(self):
         if self.writer is not None:
             self.writer.close()
+            self.writer = None
+            self._atomic.__exit__(None, None, None)
 
 
 def check_image_path(path: str) -> None:

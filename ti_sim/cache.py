@@ -1,10 +1,14 @@
 """On-disk cache of named numpy arrays: results keyed by a SHA-256 of their inputs,
-stored as one .npz file each and written atomically so a crash never leaves a torn file."""
+stored as one .npz file each and written atomically (written_atomically, which the program's
+other outputs use too) so a crash never leaves a torn file; an unreadable file is computed
+again with one warning."""
 from __future__ import annotations
 
+import contextlib
+import glob
 import hashlib
 import os
-import tempfile
+import sys
 from typing import Callable
 
 import numpy as np
@@ -62,16 +66,44 @@ def cached(cache_dir: str | None, key_parts: tuple,
         try:
             with np.load(path, allow_pickle=False) as stored:
                 return {name: stored[name] for name in stored.files}
-        except (OSError, ValueError, EOFError):
-            pass  # unreadable file: rebuild and overwrite it
+        except Exception as err:  # a torn or foreign file: zipfile, numpy and OS errors alike
+            print(f"warning: the cache file {path} is unreadable ({type(err).__name__}); "
+                  "computing it again.", file=sys.stderr, flush=True)
     arrays = build()
-    fd, temp_path = tempfile.mkstemp(dir=cache_dir, suffix=".npz.tmp")
-    try:
-        with os.fdopen(fd, "wb") as handle:
+    with written_atomically(path) as temp_path:
+        with open(temp_path, "wb") as handle:
             np.savez(handle, **arrays)
+    return arrays
+
+
+@contextlib.contextmanager
+def written_atomically(path: str):
+    """Yields a temporary path beside `path` (same extension, so writers that go by it still
+    work, and the process id, so that two processes never share one); renamed to `path` when
+    the block ends normally, removed when it fails. A process killed while writing leaves no
+    torn file under `path`; the temporaries of killed earlier runs for it are removed first."""
+    folder, name = os.path.split(os.path.abspath(path))
+    stem, ext = os.path.splitext(name)
+    for stale in glob.glob(os.path.join(folder, glob.escape(f".{stem}.partial-") + "*" + glob.escape(ext))):
+        pid = stale[len(os.path.join(folder, f".{stem}.partial-")):-len(ext) or None]
+        if pid.isdigit() and not _running(int(pid)):
+            with contextlib.suppress(OSError):
+                os.unlink(stale)
+    temp_path = os.path.join(folder, f".{stem}.partial-{os.getpid()}{ext}")
+    try:
+        yield temp_path
         os.replace(temp_path, path)
     except BaseException:
         if os.path.exists(temp_path):
             os.unlink(temp_path)
         raise
-    return arrays
+
+
+def _running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
