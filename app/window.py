@@ -30,6 +30,11 @@ SIM_MIN_MS = 15.0
 """Simulation time a displayed frame always gets, even when drawing alone misses TARGET_FPS:
 the window then shows slow motion (and says so) rather than freezing the action."""
 OUT_DIR = "out"
+LIVE_RANGES = {"ball_speed": (1.0, 60.0), "ball_radius": (0.03, 0.6), "ball_density": (500.0, 12000.0),
+               "restitution": (0.05, 1.0), "friction": (0.0, 1.5)}
+"""The live sliders' ranges: m/s, m, kg/m^3, and the contacts' restitution and friction."""
+REBUILD_RANGES = {"youngs_modulus": (1e6, 5e8), "strength": (0.2, 5.0)}
+"""The sliders that rebuild the scene: Young's modulus, Pa, and a multiplier of the break limits."""
 """Where P (screenshots) and V (recordings) write, relative to the working folder."""
 KEYS = (("left click", "throw a ball toward the cursor"), ("right drag", "orbit"),
         ("middle drag", "pan"), ("+ / -", "zoom"), ("Space", "pause / resume"),
@@ -63,6 +68,7 @@ class WindowApp:
     def open_shot(self, scene):
         self.shot = Shot(scene, res=self.res, seed=self.seed, **self.look)
         self.failure = None  # the SimulationError that stopped the run, until reset
+        self.notice = None   # the last live change that was refused, as one sentence
         self.overlay = Overlay(self.shot)
         m, ball = scene.material, scene.click_projectile
         self.settings = {"ball_speed": scene.click_speed, "ball_radius": ball.radius,
@@ -153,20 +159,21 @@ class WindowApp:
                     self.switch_scene(k)
                     return
             g.text("ball thrown by a click (live):")
-            st["ball_speed"] = g.slider_float("speed m/s", st["ball_speed"], 1.0, 60.0)
-            st["ball_radius"] = g.slider_float("radius m", st["ball_radius"], 0.03, 0.6)
-            st["ball_density"] = g.slider_float("density kg/m3", st["ball_density"], 500.0, 12000.0)
+            st["ball_speed"] = g.slider_float("speed m/s", st["ball_speed"], *LIVE_RANGES["ball_speed"])
+            st["ball_radius"] = g.slider_float("radius m", st["ball_radius"], *LIVE_RANGES["ball_radius"])
+            st["ball_density"] = g.slider_float("density kg/m3", st["ball_density"], *LIVE_RANGES["ball_density"])
             mass = st["ball_density"] * 4.0 / 3.0 * np.pi * st["ball_radius"] ** 3
             g.text(f"mass {mass:.1f} kg")
             g.text("contacts (live):")
             contact = (st["restitution"], st["friction"])
-            st["restitution"] = g.slider_float("restitution", st["restitution"], 0.05, 1.0)
-            st["friction"] = g.slider_float("friction", st["friction"], 0.0, 1.5)
+            st["restitution"] = g.slider_float("restitution", st["restitution"], *LIVE_RANGES["restitution"])
+            st["friction"] = g.slider_float("friction", st["friction"], *LIVE_RANGES["friction"])
             if (st["restitution"], st["friction"]) != contact:   # field writes only on a change
                 try:  # the stable step follows the contacts; a fixed solver.dt may not allow it
                     self.shot.world.set_parameters(restitution=st["restitution"], friction=st["friction"])
                 except ConfigError as err:
                     st["restitution"], st["friction"] = contact
+                    self.notice = f"refused: {err}"  # shown in the stats panel
                     print(f"warning: {err}", file=sys.stderr, flush=True)
             g.text("dust renderer (live):")
             if g.button(f"volume: {st['volume']}"):
@@ -183,8 +190,8 @@ class WindowApp:
             if g.button(f"overlay: {self.overlay.name}"):
                 self.overlay.cycle()
             g.text("material and features (rebuild, recompiles):")
-            st["youngs_modulus"] = g.slider_float("E (Pa)", st["youngs_modulus"], 1e6, 5e8)
-            st["strength"] = g.slider_float("strength x", st["strength"], 0.2, 5.0)
+            st["youngs_modulus"] = g.slider_float("E (Pa)", st["youngs_modulus"], *REBUILD_RANGES["youngs_modulus"])
+            st["strength"] = g.slider_float("strength x", st["strength"], *REBUILD_RANGES["strength"])
             st["dust"] = g.checkbox("dust", st["dust"])
             st["debris"] = g.checkbox("debris (crushing)", st["debris"])
             if g.button("rebuild"):
@@ -256,6 +263,8 @@ class WindowApp:
             g.text(f"{self.shot.scene.name}  {self.fps:5.1f} fps  t = {s.t:6.2f} s  {pace}")
             if self.failure:
                 g.text(self.failure[:110])
+            if self.notice:
+                g.text(self.notice[:110])
             g.text(f"elements {s.elements_alive} ({s.elements_asleep} asleep)   bonds {s.bonds_intact} "
                    f"intact / {broken} broken")
             g.text(f"sim {ms['sim']:.1f} ms ({self.shot.last_substeps} substeps)  dust {ms['dust']:.1f}  "

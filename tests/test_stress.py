@@ -163,3 +163,37 @@ def test_short_soak_with_rethrows_and_resets(cpu):
          "the last reset")
     assert r["rss_growth_mb"] < 4.0, \
         f"resident memory grew {r['rss_growth_mb']:.2f} MB over 300 frames: {samples['rss_mb']}"
+
+
+@pytest.mark.parametrize("end", [0, 1], ids=["minimum", "maximum"])
+def test_window_sliders_at_their_extremes_stay_stable(cpu, end):
+    """Every slider of the window at one end of its range, through the API it drives, for 200
+    frames on the small wall: the material rebuilt with E and the strength multiplier, the
+    contacts set live, and a ball of the slider's speed, radius and density thrown at it
+    (again every 50 frames). No divergence: the guards stay quiet and the state finite."""
+    import dataclasses
+    from app.window import LIVE_RANGES, REBUILD_RANGES
+    from scenes import get_scene
+    from ti_sim.config import Projectile
+    from ti_sim.simulation import Simulation
+    from ti_sim.world import World
+    pick = {name: span[end] for name, span in {**LIVE_RANGES, **REBUILD_RANGES}.items()}
+    scene = get_scene("wall")
+    k, m = pick["strength"], scene.material
+    material = dataclasses.replace(m, youngs_modulus=pick["youngs_modulus"],
+                                   tensile_strain_limit=m.tensile_strain_limit * k,
+                                   shear_strain_limit=m.shear_strain_limit * k,
+                                   bending_angle_limit=m.bending_angle_limit * k,
+                                   twist_angle_limit=m.twist_angle_limit * k)
+    packing = cases.box_packing((1.0, 1.0, 0.3), scene.spacing)
+    world = World(packing, material, scene.solver, kinematic=scene.anchored(packing.positions))
+    world.set_parameters(restitution=pick["restitution"], friction=pick["friction"])
+    sim = Simulation(world, packing=packing)
+    radius = pick["ball_radius"]
+    ball = Projectile(position=(0.0, 0.5, -(0.15 + radius + 0.05)), velocity=(0.0, 0.0, pick["ball_speed"]),
+                      radius=radius, density=pick["ball_density"])
+    for frame in range(200):
+        if frame % 50 == 0:
+            world.throw(ball)
+        sim.step_frame(1.0 / 30.0)  # raises SimulationError on a NaN or a grown energy
+    assert cases.state_finite(world)
