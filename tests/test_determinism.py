@@ -17,12 +17,13 @@ import numpy as np
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-FRAMES = 8
+FRAMES = 6
+"""pillar's ball lands in frame 2 and crushes from frame 3 on; wall's cracks start in frame 2."""
 
 
-def fingerprints(scene_name: str, frames: int, arch: str = "cpu", threads: int | None = None) -> list[str]:
-    """Per-frame hashes of the state and the stats of `scene_name`, simulated in a fresh process
-    (the thread count is fixed when Taichi starts)."""
+def fingerprints(scene_name: str, frames: int, arch: str = "cpu", threads: int | None = None):
+    """(per-frame hashes of the state and the stats, the last frame's stats as a dict) of
+    `scene_name`, simulated in a fresh process (the thread count is fixed when Taichi starts)."""
     code = f"""
 import hashlib, json, sys
 import numpy as np
@@ -50,21 +51,26 @@ for _ in range({frames}):
         h.update(json.dumps(sim.dust.mass_balance(), sort_keys=True).encode())
     h.update(repr(sim.world.stats()).encode())
     out.append(h.hexdigest())
-print(json.dumps(out))
+import dataclasses
+print(json.dumps([out, dataclasses.asdict(sim.world.stats())]))
 """
     done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stderr[-3000:]
-    return json.loads(done.stdout.strip().splitlines()[-1])
+    hashes, last = json.loads(done.stdout.strip().splitlines()[-1])
+    return hashes, last
 
 
 @pytest.mark.parametrize("scene_name", ["pillar", "wall"])
 def test_cpu_reruns_are_bit_identical_across_threads_and_lengths(scene_name):
     """pillar crushes into debris and dust, wall cracks into dust: one thread against two, a
     rerun, and a shorter run, frame by frame."""
-    two = fingerprints(scene_name, FRAMES, threads=2)
-    one = fingerprints(scene_name, FRAMES, threads=1)
-    again = fingerprints(scene_name, FRAMES // 2, threads=2)
+    two, last = fingerprints(scene_name, FRAMES, threads=2)
+    one, _ = fingerprints(scene_name, FRAMES, threads=1)
+    again, _ = fingerprints(scene_name, FRAMES // 2, threads=2)
     assert len(set(two)) == FRAMES, "every frame should change the state"
+    assert sum(last["bonds_broken"].values()) > 0, "the run should have broken bonds"
+    if scene_name == "pillar":
+        assert last["debris_alive"] > 0 and last["mass_dust"] > 0.0, f"the run should crush: {last}"
     differ = [k for k in range(FRAMES) if one[k] != two[k]]
     assert not differ, f"{scene_name}: 1 and 2 threads differ from frame {differ[0]} on"
     assert again == two[:FRAMES // 2], f"{scene_name}: a rerun of {FRAMES // 2} frames differs"
@@ -79,7 +85,7 @@ def test_render_stats_and_export_repeat_with_the_spotlight(tmp_path):
         folder.mkdir()
         env = dict(os.environ, TI_CPU_MAX_NUM_THREADS=str(threads))
         done = subprocess.run([sys.executable, os.path.join(ROOT, "main.py"), "render", "--scene", "spotlight",
-                               "--frames", "6", "--res", "96x54", "--out", str(folder / "f/"),
+                               "--frames", "4", "--res", "96x54", "--out", str(folder / "f/"),
                                "--stats", str(folder / "s.json"), "--export", str(folder / "e.npz")],
                               cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
         assert done.returncode == 0, done.stderr[-3000:]
@@ -95,9 +101,11 @@ def test_render_stats_and_export_repeat_with_the_spotlight(tmp_path):
 
 @pytest.mark.vulkan
 def test_vulkan_reruns_are_bit_identical():
-    """Two runs of pillar on Vulkan (Mesa's lavapipe here), frame by frame."""
+    """Two runs of pillar on Vulkan (Mesa's lavapipe here), frame by frame, up to its first
+    crushing frame."""
     from .conftest import vulkan_available
     if not vulkan_available():
         pytest.skip("no Vulkan driver on this machine")
-    first = fingerprints("pillar", 4, arch="vulkan")
-    assert first == fingerprints("pillar", 4, arch="vulkan"), "two Vulkan runs differ"
+    first, last = fingerprints("pillar", 3, arch="vulkan")
+    assert last["elements_crushed"] > 0, f"the run should reach the crushing: {last}"
+    assert first == fingerprints("pillar", 3, arch="vulkan")[0], "two Vulkan runs differ"
