@@ -2,8 +2,9 @@
 
 `Integrator.stages` is the one list of them, in order; `substep` runs them all in one kernel
 launch (the megakernel) and `substep_separate` one launch each (a benchmark baseline). Forces
-are gathered per element (no float atomics), so the elements of a CPU run are bit-for-bit
-repeatable. Stages a scene does not need (sleeping, crushing, debris) are not compiled in.
+are gathered per element (no float atomics), and what enters the debris pool and the dust grid
+is handed out in element and bond order by serial stages, so a CPU run repeats bit for bit on
+any thread count. Stages a scene does not need (sleeping, crushing, dust) compile to nothing.
 """
 import taichi as ti
 
@@ -75,7 +76,7 @@ class Integrator:
     # ------------------------------------------------------------------ helpers
     @ti.func
     def position(self, i):
-        return self.model.rest_position[i] + self.state.u[i]
+        return self.grid.position(i)
 
     @ti.func
     def speed(self, i):
