@@ -44,7 +44,7 @@ class Model:
         self._mass_properties = mass, inertia
         kin = np.zeros(n, bool) if kinematic is None else np.asarray(kinematic, bool)
         self.strength_scale = strength_scale
-        self.contacts = material
+        self.contact_material = material
         consts = self._derive(material)
         self.n_elements, self.n_bonds = n, len(consts["pair"])
         self.total_mass = float(mass.sum())
@@ -147,7 +147,7 @@ class Model:
         """The stable step bound of this material and packing, s."""
         self.dt_max = solver.dt if solver.dt is not None else solver.dt_safety * self.dt_limit
         """The solver's substep, s: solver.dt, or dt_safety times the bound."""
-        self.contacts = contacts
+        self.contact_material = contacts
 
     def set_material(self, material):
         """Another material of the same density on the same packing, without a recompile:
@@ -170,7 +170,7 @@ class Model:
         m, s = self.material, self.solver
         e_young = youngs_modulus if youngs_modulus is not None else m.youngs_modulus
         e = restitution if restitution is not None else m.restitution
-        if (e_young, e) != (self.contacts.youngs_modulus, self.contacts.restitution):
+        if (e_young, e) != (self.contact_material.youngs_modulus, self.contact_material.restitution):
             self._bound_step(dataclasses.replace(m, youngs_modulus=e_young, restitution=e))
         self.gravity[None] = gravity if gravity is not None else s.gravity
         self.youngs_modulus[None] = e_young
