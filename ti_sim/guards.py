@@ -2,8 +2,9 @@
 and the one reduction behind both and behind World.stats.
 
 `reduce()` fills two fields in one launch: `totals` (f32: kinetic, bond, contact and gravity
-energy in J, mass in live elements and in debris in kg) and `counts` (i32, indices in
-COUNTS), so a frame's figures cost one kernel and two reads.
+energy in J, mass in live elements and in debris in kg, the balls' gravitational energy in J)
+and `counts` (i32, indices in COUNTS), so a frame's figures, and the energy guard's total,
+cost one kernel and two reads.
 """
 import numpy as np
 import taichi as ti
@@ -23,7 +24,7 @@ divergence that stays finite. The violent inputs of bench stress peak at 0.96 of
 REDUCE_BLOCK = 256
 """Elements (bonds, debris pieces) one thread sums in the fixed-order reduction."""
 
-TOTALS = ("kinetic", "bond", "contact", "gravity", "mass_elements", "mass_debris")
+TOTALS = ("kinetic", "bond", "contact", "gravity", "mass_elements", "mass_debris", "ball_potential")
 COUNTS = ("alive", "asleep", "intact", "grid_overflow", "crushed", "debris_spawned",
           "debris_overflow") + tuple("broken_" + m for m in bondlib.MODES)
 
@@ -123,16 +124,18 @@ class Guards:
             part = ti.math.vec4(0.0)
             for blk in range((n + REDUCE_BLOCK - 1) // REDUCE_BLOCK):
                 part += self.element_part[blk]
-            kinetic = part[0]
+            kinetic, lift = part[0], 0.0
             for p in range(s.n_projectiles):
                 if s.proj_active[p]:
                     kinetic += s.proj_kinetic[p]
+                    lift -= s.proj_mass[p] * m.gravity[None].dot(s.proj_x[p])
             bond = 0.0
             for blk in range((nb + REDUCE_BLOCK - 1) // REDUCE_BLOCK):
                 bond += self.bond_part[blk]
             self.totals[0], self.totals[1], self.totals[2], self.totals[3] = kinetic, bond, part[1], part[2]
             self.totals[4] = part[3]
             self.totals[5] = 0.0
+            self.totals[6] = lift
             self.counts[3] = self.grid.overflow[None]
             for k in ti.static(range(len(bondlib.MODES))):
                 self.counts[7 + k] = s.broken_count[k + 1]

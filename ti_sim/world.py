@@ -263,12 +263,9 @@ class World:
     def total_energy(self) -> float:
         """Kinetic, elastic and gravitational energy of the elements and balls, J (one
         reduction; gravity's zero at the ground, where every body is above it)."""
-        st = self.stats()
-        s = self.state
-        g = self.model.gravity[None].to_numpy()
-        balls = s.proj_active.to_numpy() == 1
-        lift = -(s.proj_x.to_numpy()[balls] @ g) * s.proj_mass.to_numpy()[balls]
-        return st.kinetic_energy + st.elastic_energy + st.gravity_energy + float(lift.sum())
+        self.guards.reduce()
+        t, _ = self.guards.read()
+        return t["kinetic"] + t["bond"] + t["contact"] + t["gravity"] + t["ball_potential"]
 
     # ------------------------------------------------------------------ diagnostics
     def stats(self) -> FrameStats:
