@@ -25,6 +25,7 @@ from bench.report import spread
 from bench.sim import box_mesh
 from scenes import get_scene
 from scenes.wall import HEIGHT, SCENE, THICKNESS, WIDTH
+from ti_sim import bonds as bondlib
 from ti_sim.build import CACHE_DIR, build_packing, build_simulation
 from ti_sim.config import ConfigError, Projectile, SimulationError, SolverConfig, replace
 from ti_sim.packing import loose_spheres, pack_mesh
@@ -310,7 +311,7 @@ def case_break_log(size, capacity=8, frames=None):
     log = sim.world.break_log()
     out.update(break_log_capacity=capacity, log_count=log["count"], log_truncated=log["truncated"],
                log_entries=len(log["bond"]),
-               log_modes_valid=all(m in ("tension", "shear", "bending", "twist", "crush") for m in log["mode"]))
+               log_modes_valid=all(m in bondlib.MODES for m in log["mode"]))
     return out
 
 

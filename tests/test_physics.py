@@ -21,23 +21,6 @@ def run(world, steps, dt=None):
         world.time += dt
 
 
-@pytest.mark.parametrize("restitution", [0.3, 0.6, 0.9])
-def test_two_sphere_collision_reproduces_restitution(arch, restitution):
-    radius = 0.05
-    body = spheres([[0.0, 0.0, 0.0], [0.2, 0.0, 0.0]], radius)
-    material = MaterialConfig(restitution=restitution, friction=0.0)
-    world = World(body, material, FREE_SPACE)
-    world.set_state(v=np.array([[1.0, 0, 0], [-1.0, 0, 0]], np.float32))
-    # resolve the contact with ~100 substeps: contact time is pi / omega_contact
-    dt = world.dt_limit / 60.0
-    run(world, int(0.2 / dt), dt)
-    v = world.read_state()["v"]
-    measured = (v[1, 0] - v[0, 0]) / 2.0
-    print(f"restitution {restitution}: measured {measured:.4f}")
-    assert measured == pytest.approx(restitution, rel=0.02), \
-        f"restitution {measured:.4f} vs configured {restitution} (2% allowed)"
-
-
 def test_bar_axial_wave_speed(arch):
     spacing, n = 0.05, 240
     material = MaterialConfig(bond_damping_ratio=0.0, **UNBREAKABLE)

@@ -4,15 +4,51 @@ Calibration (rigid-body-spring network, Bolander & Saito): a bond of face area A
 moment J and rest length L gets k_n = E A / L, k_s = a k_n, bending k_b = E (J/2) / L and
 twist k_t = a E J / L (a = material.shear_ratio). The spring acts at the face centroid.
 """
+import math
+
 import numpy as np
 import taichi as ti
 
 from .rigid import quat_conj, quat_mul, quat_rotate, quat_to_rotvec
 
-# Break modes, as logged and reported; 0 means the bond is intact.
-MODES = ("tension", "shear", "bending", "twist", "crush")
+# Break modes, as logged and reported; 0 means the bond is intact. "crush": an end element was
+# crushed into debris; "compression": the bond failed under compression (the cut-off below).
+MODES = ("tension", "shear", "bending", "twist", "crush", "compression")
 INTACT = 0
-TENSION, SHEAR, BENDING, TWIST, CRUSH = 1, 2, 3, 4, 5
+TENSION, SHEAR, BENDING, TWIST, CRUSH, COMPRESSION = 1, 2, 3, 4, 5, 6
+
+
+def friction_slope(compressive_strength_ratio: float) -> float:
+    """tan(phi) of the Mohr-Coulomb envelope whose uniaxial compressive strength is
+    `compressive_strength_ratio` times its tensile strength: sigma_c / sigma_t = (1 + sin phi)
+    / (1 - sin phi) (Jaeger, Cook & Zimmerman, Fundamentals of Rock Mechanics, 4th ed., 6.3),
+    so tan phi = (r - 1) / (2 sqrt r); 1.42 (phi = 55 deg) for r = 10."""
+    r = compressive_strength_ratio
+    return (r - 1.0) / (2.0 * math.sqrt(r))
+
+
+@ti.func
+def failure_ratios(measures, limit, friction, compressive_ratio):
+    """Squared ratios of each break measure to its limit (a ratio above 1 breaks the bond),
+    for the modes tension, shear, bending, twist, compression.
+
+    Mohr-Coulomb with a tension cut-off, in strains (k_n = E A / L and k_s = a E A / L make the
+    face's mean stresses E times them): a compressive strain eps_c raises the shear limit to
+    gamma_0 + tan(phi) eps_c and the twist limit in the same proportion; bending opens one
+    side of the face in tension, so eps_c raises its limit by (1 + eps_c / eps_t); compression
+    beyond compressive_ratio * eps_t fails the bond outright. measures = (signed normal
+    strain, shear strain^2, bending angle^2, twist angle^2); limit = (eps_t, gamma_0, bending
+    angle, twist angle), each already times the bond's multiplier p."""
+    strain = measures[0]
+    squeeze = ti.max(-strain, 0.0)
+    tension = ti.max(strain, 0.0) / limit[0]
+    shear_limit = limit[1] + friction * squeeze
+    widen = shear_limit / limit[1]
+    bend_limit = limit[2] * (1.0 + squeeze / limit[0])
+    crush = squeeze / (compressive_ratio * limit[0])
+    return ti.Vector([tension * tension, measures[1] / (shear_limit * shear_limit),
+                      measures[2] / (bend_limit * bend_limit),
+                      measures[3] / (limit[3] * limit[3] * widen * widen), crush * crush])
 
 
 def element_mass_properties(volumes, density):
@@ -137,8 +173,8 @@ def _inverse_jacobian_coefficient(angle_sqr):
 @ti.func
 def bond_response(u_i, u_j, rest_offset, q_i, q_j, v_i, v_j, w_i, w_j, attach_i, attach_j,
                   rest_length, stiffness, damping):
-    """Pore-spring force on i, torques on i and j, elastic energy and the squares of the four
-    break measures (tensile strain, shear strain, bending angle, twist angle).
+    """Pore-spring force on i, torques on i and j, elastic energy and the four break measures
+    (signed normal strain, then the squares of shear strain, bending angle and twist angle).
 
     The pore-spring law F^p_KI = -k^p dx_KI, generalised: dx is the gap g between the two attachment
     points (both at the face centroid at rest), split along the current bond axis n into
@@ -187,8 +223,7 @@ def bond_response(u_i, u_j, rest_offset, q_i, q_j, v_i, v_j, w_i, w_j, attach_i,
 
     energy = 0.5 * (k_n * stretch * stretch + k_s * shear.norm_sqr()
                     + k_b * bend.norm_sqr() + k_t * twist * twist)
-    # squared, so no square roots: compared with the squared limits
-    tension = ti.max(stretch, 0.0) / rest_length
-    measures_sqr = ti.Vector([tension * tension, shear.norm_sqr() / (rest_length * rest_length),
-                              bend.norm_sqr(), twist * twist])
-    return force, torque_i, torque_j, energy, measures_sqr
+    # the last three squared, so no square roots: compared with the squared limits
+    measures = ti.Vector([stretch / rest_length, shear.norm_sqr() / (rest_length * rest_length),
+                          bend.norm_sqr(), twist * twist])
+    return force, torque_i, torque_j, energy, measures

@@ -3,16 +3,13 @@ import os
 
 import numpy as np
 
-from .cache import cached
+from .cache import CACHE_DIR, cached
 from .config import ConfigError
 from .control import plan as plan_control
 from .packing import Packing, PackingError, pack_mesh
 from .simulation import Simulation
 from .world import World
 
-CACHE_DIR = os.environ.get("TI_DESTRUCTION_CACHE",
-                           os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), ".cache"))
-"""Where precomputed packings are kept, keyed by a hash of their inputs."""
 
 
 def build_packing(scene, seed: int = 0, with_pieces: bool = True, spacing: float | None = None,

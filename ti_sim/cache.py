@@ -14,6 +14,11 @@ from typing import Callable
 import numpy as np
 
 
+CACHE_DIR = os.environ.get("TI_DESTRUCTION_CACHE",
+                           os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), ".cache"))
+"""Where precomputed packings, settled states and tables are kept, keyed by their inputs."""
+
+
 def _feed(hasher, part) -> None:
     # Every part is tagged with its type so that e.g. b"1" and 1 and "1" hash differently.
     if isinstance(part, (bytes, bytearray, memoryview)):

@@ -55,6 +55,11 @@ class MaterialConfig:
     this, rad (times p)."""
     twist_angle_limit: float = 0.03
     """Bond breaks in twist when the relative rotation about the bond axis exceeds this, rad."""
+    compressive_strength_ratio: float = 10.0
+    """Compressive over tensile strength of the bonds, >= 1. It sets the Mohr-Coulomb envelope
+    of bond failure (bonds.failure_ratios): compression strengthens a bond in shear, twist and
+    bending, and fails it past this many tensile strains. Brittle solids (concrete, rock,
+    glass) are 8-15 times stronger in compression than in tension."""
     bond_damping_ratio: float = 0.05
     """Viscous damping of each bond as a fraction of its critical damping (0 = elastic)."""
     restitution: float = 0.3
@@ -67,6 +72,7 @@ class MaterialConfig:
         for name in ("density", "youngs_modulus", "shear_ratio", "tensile_strain_limit",
                      "shear_strain_limit", "bending_angle_limit", "twist_angle_limit"):
             _positive(owner, name, getattr(self, name))
+        _in_range(owner, "compressive_strength_ratio", self.compressive_strength_ratio, 1.0, 1000.0)
         _in_range(owner, "bond_damping_ratio", self.bond_damping_ratio, 0.0, 1.0)
         _in_range(owner, "restitution", self.restitution, 0.0, 1.0, lo_open=True)
         _in_range(owner, "friction", self.friction, 0.0, 10.0)

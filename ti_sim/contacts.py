@@ -1,11 +1,36 @@
 """The contact law: force between an element and another sphere, a projectile or the ground.
 
-F^c_JI = -k_cn dx_cn - eta_cn v_cn - eta_ct v_ct, with a Coulomb cap |F_t| <= mu
-|F_n|. The normal force is not clamped at zero, so a two-sphere collision reproduces the
-configured restitution exactly (e = exp(-pi zeta / sqrt(1 - zeta^2))).
-"""
-import math
+Normal: a linear spring-dashpot, F_n = k delta + eta delta' (delta the overlap). Three choices
+make its restitution e independent of the step (bench accuracy, tests/test_contacts.py):
+- **Contacts span CONTACT_SUBSTEPS substeps or more.** The stiffness is k = min(pi/2 E r_eff,
+  m_eff (H_MAX / dt_max)^2): a pair stiffer than that is softened until its half period pi /
+  omega covers CONTACT_SUBSTEPS of the solver's substep.
+- **The force acts only while the surfaces overlap within the substep.** The overlap is
+  taken linear in time over the substep, delta + delta' s; the impulse is the integral of
+  k delta(s) + eta delta' over the part with delta(s) > 0, so a contact that begins or ends
+  inside a substep gets the fraction it is owed (without it e scatters by 10-40% with the
+  phase at which the contact starts).
+- **The damping ratio is calibrated on the discrete law.** zeta(e, h = omega dt) is the root of
+  e = the rebound of this very update (symplectic Euler with the interval above) for an
+  isolated pair, tabulated once (`damping_table`). The continuous zeta = -ln e / sqrt(pi^2 +
+  ln^2 e) is right only as omega dt -> 0; at 4-5 substeps a contact it gave 0.125 for 0.2.
+The normal force is clamped at zero (a contact pushes, never pulls; the damper's tensile tail
+at separation would otherwise add friction impulse that the rigid-body solution has not), and
+the table is calibrated for the clamped law.
 
+Tangential (Cundall & Strack 1979): a linear spring of stiffness TANGENTIAL_STIFFNESS_RATIO k
+on the accumulated slip of the contact points, kept in the tangent plane, with a dashpot at
+TANGENTIAL_DAMPING_RATIO of the critical damping of a solid sphere's tangential mass (2/7 of
+m_eff); when |F_t| exceeds mu max(F_n, 0) the contact slides at the Coulomb limit and the
+spring is reset to carry it. With 2/7 the tangential period equals the normal one, and with
+critical damping a stuck contact ends rolling, as the rigid-body solution has it (Maw, Barber
+& Fawcett 1976; Thornton, Cummins & Cleary 2011).
+"""
+import functools
+import math
+import os
+
+import numpy as np
 import taichi as ti
 
 CONTACT_STIFFNESS_FACTOR = 0.5 * math.pi
@@ -15,35 +40,95 @@ with r_eff = 2 r_i r_j / (r_i + r_j) (2 r_i against a rigid plane)."""
 GROUND_RADIUS = 1.0e6
 """Radius standing in for the rigid ground in r_eff = 2 r_i r_j / (r_i + r_j) (-> 2 r_i)."""
 
+CONTACT_SUBSTEPS = 10
+"""Fewest substeps a contact lasts at the solver's substep dt_max (stiffer pairs are softened):
+at 10 the rebound is within 1.5% of e for e from 0.05 to 1, whatever the phase at which the
+contact starts; at 4-5 (the materials' own stiffness on the wall) it scatters by 5-14%."""
+
+H_MAX = math.pi / CONTACT_SUBSTEPS
+"""omega dt of a contact softened to CONTACT_SUBSTEPS substeps."""
+
+TANGENTIAL_STIFFNESS_RATIO = 2.0 / 7.0
+"""k_t / k_n: the tangential mode of a solid sphere (mass 2/7 m) then has the normal period."""
+
+TANGENTIAL_DAMPING_RATIO = 1.5
+"""Tangential dashpot as a fraction of critical (on 2/7 m_eff): a stuck contact ends rolling."""
+
+TABLE_H = 32      # h samples over [0, 2 H_MAX] (a substep up to twice dt_max stays tabulated)
+_TABLE_E = 32      # restitution samples, uniform in ln e over [E_MIN, 1]
+E_MIN = 0.01
+"""Smallest tabulated restitution; below it the table's end is used."""
+
+
+def _rebound(zeta, h, phase, steps=2000):
+    """Rebound speed of an isolated pair under the discrete law of ContactLaw.spheres (k = m =
+    1, dt = h, incoming at 1, the first contact a fraction `phase` into a substep), for numpy
+    arrays of one shape."""
+    dt = h
+    v = -np.ones_like(h)
+    gap = (phase + 1.0) * dt
+    inside = np.zeros(h.shape, bool)
+    done = np.zeros(h.shape, bool)
+    out = np.zeros_like(h)
+    for _ in range(steps):
+        overlap, rate = -gap, -v
+        safe = np.where(rate != 0.0, rate, 1.0)
+        start = np.where(overlap > 0.0, 0.0, np.where(rate > 0.0, np.minimum(dt, -overlap / safe), dt))
+        end = np.where((rate < 0.0) & (overlap > 0.0), np.minimum(dt, overlap / -safe), dt)
+        end = np.where((overlap <= 0.0) & (rate <= 0.0), 0.0, end)
+        span = np.maximum(end - start, 0.0)
+        push = (overlap * span + 0.5 * rate * (end * end - start * start) + 2.0 * zeta * rate * span) / dt
+        push = np.maximum(push, 0.0)  # contacts push, never pull
+        v = np.where(done, v, v + dt * push)
+        gap = np.where(done, gap, gap + dt * v)
+        inside |= gap < 0.0
+        finished = inside & (((gap > 0.0) & (v > 0.0)) | ~np.isfinite(v) | (np.abs(v) > 10.0)) & ~done
+        out = np.where(finished, np.where(np.abs(v) < 10.0, v, 0.0), out)  # unstable: no rebound
+        done |= finished
+        if done.all():
+            break
+    return out
+
+
+@functools.lru_cache(maxsize=None)
+def damping_table():
+    """(ln e samples, h samples, zeta[e, h]), computed once and kept in the cache folder."""
+    from .cache import CACHE_DIR, cached
+    key = ("contact damping table", 2, CONTACT_SUBSTEPS, _TABLE_E, TABLE_H, E_MIN)
+    table = cached(os.path.join(CACHE_DIR, "contacts"), key, lambda: dict(zip(("log_e", "h", "zeta"), _calibrate())))
+    return table["log_e"], table["h"], table["zeta"]
+
+
+def _calibrate():
+    """(ln e samples, h samples, zeta[e, h]): the damping ratio that gives restitution e to a
+    pair with omega dt = h under the discrete law, averaged over three entry phases (the
+    phase scatter left is in CONTACT_SUBSTEPS), by bisection: a few seconds."""
+    log_e = np.linspace(math.log(E_MIN), 0.0, _TABLE_E)
+    h = np.linspace(0.0, 2.0 * H_MAX, TABLE_H)
+    h[0] = 0.02  # (150 substeps a contact) stands for the smaller h
+    phases = np.array([0.25, 0.5, 0.75])
+    E, H, P = np.meshgrid(np.exp(log_e), h, phases, indexing="ij")
+    lo, hi = -0.5 * H, np.minimum(4.0, 0.9 / H)  # 2 zeta h < 2: the explicit damper stays stable
+    for _ in range(22):
+        mid = 0.5 * (lo + hi)
+        rebound = _rebound(mid, H, P).mean(axis=2, keepdims=True)
+        above = np.broadcast_to(rebound > E[:, :, :1], H.shape)
+        lo, hi = np.where(above, mid, lo), np.where(above, hi, mid)
+    zeta = 0.5 * (lo + hi)[:, :, 0]
+    return log_e, h, zeta
+
+
+def damping_row(restitution: float) -> np.ndarray:
+    """zeta over the table's h samples for one restitution (interpolated in ln e), float32."""
+    log_e, _, zeta = damping_table()
+    x = math.log(max(restitution, E_MIN))
+    return np.array([np.interp(x, log_e, zeta[:, k]) for k in range(zeta.shape[1])], np.float32)
+
 
 @ti.func
 def contact_stiffness(youngs_modulus, r_eff):
-    """Normal contact stiffness k_cn in N/m for an effective radius r_eff in m."""
+    """Normal contact stiffness of the material, N/m, for an effective radius r_eff in m."""
     return CONTACT_STIFFNESS_FACTOR * youngs_modulus * r_eff
-
-
-@ti.func
-def contact_force(normal, overlap, arm_i, arm_j, v_i, v_j, w_i, w_j, k_cn, eta, friction):
-    """Force and torque on i from a contact with outward normal `normal` (from i toward the
-    other body), overlap > 0 (m), contact-point arms from each centre; returns (F, T, energy).
-    eta is the normal (and tangential) damping coefficient, N s/m."""
-    relative = (v_j + w_j.cross(arm_j)) - (v_i + w_i.cross(arm_i))
-    v_normal = relative.dot(normal)
-    v_tangent = relative - v_normal * normal
-    f_normal = -k_cn * overlap + eta * v_normal  # along `normal`; negative pushes i away
-    f_tangent = eta * v_tangent
-    cap = friction * ti.abs(f_normal)
-    t_norm = f_tangent.norm()
-    if t_norm > cap:
-        f_tangent *= cap / t_norm
-    force = f_normal * normal + f_tangent
-    return force, arm_i.cross(f_tangent), 0.5 * k_cn * overlap * overlap
-
-
-@ti.func
-def damping_coefficient(k_cn, inv_mass_i, inv_mass_j, zeta):
-    """eta = 2 zeta sqrt(m_eff k) with m_eff = 1 / (1/m_i + 1/m_j) (inverse 0 = immovable)."""
-    return 2.0 * zeta * ti.sqrt(k_cn / (inv_mass_i + inv_mass_j))
 
 
 @ti.func
@@ -53,30 +138,85 @@ def effective_radius(r_i, r_j):
 
 @ti.data_oriented
 class ContactLaw:
-    """The law with the model's run-time parameters (E, the damping ratio of the restitution,
-    friction), for every pair of spheres the integrator meets."""
+    """The law with the model's run-time parameters (E, restitution through the damping row,
+    friction, the softening frequency), for every pair of spheres the integrator meets."""
 
     def __init__(self, model):
         self.model = model
+        self.h_step = 2.0 * H_MAX / (TABLE_H - 1)
 
     @ti.func
-    def spheres(self, normal, overlap, r_i, r_j, inv_mass_i, inv_mass_j, v_i, v_j, w_i, w_j):
-        """(force on i, torque on i, stored energy) of sphere i touching sphere j, `normal`
-        from i toward j; inv_mass_j = 0 for an immovable body (the ground)."""
+    def damping_ratio(self, h):
         m = self.model
-        k = contact_stiffness(m.youngs_modulus[None], effective_radius(r_i, r_j))
-        eta = damping_coefficient(k, inv_mass_i, inv_mass_j, m.contact_zeta[None])
-        arm_i = normal * (r_i - 0.5 * overlap)
-        arm_j = -normal * (r_j - 0.5 * overlap)
-        return contact_force(normal, overlap, arm_i, arm_j, v_i, v_j, w_i, w_j, k, eta, m.friction[None])
+        x = ti.min(h / self.h_step, TABLE_H - 1.001)
+        k = ti.cast(ti.floor(x), ti.i32)
+        f = x - k
+        return (1.0 - f) * m.contact_zeta_row[k] + f * m.contact_zeta_row[k + 1]
 
     @ti.func
-    def ground(self, x, v, w, radius, inv_mass):
+    def spheres(self, normal, overlap, r_i, r_j, inv_mass_i, inv_mass_j, v_i, v_j, w_i, w_j, slip, dt):
+        """(force on i, torque on i, stored energy, new slip) of sphere i against sphere j over
+        a substep dt; `normal` from i toward j, overlap > 0 when they interpenetrate (a contact
+        about to begin within the substep counts), inv_mass_j = 0 for an immovable body.
+        `slip` is the tangential spring's stretch (j's contact point relative to i's, m)."""
+        m = self.model
+        m_eff = 1.0 / (inv_mass_i + inv_mass_j)
+        k = ti.min(contact_stiffness(m.youngs_modulus[None], effective_radius(r_i, r_j)),
+                   m_eff * m.contact_omega_sqr[None])
+        omega = ti.sqrt(k / m_eff)
+        arm_i = normal * (r_i - 0.5 * ti.max(overlap, 0.0))
+        arm_j = -normal * (r_j - 0.5 * ti.max(overlap, 0.0))
+        relative = (v_j + w_j.cross(arm_j)) - (v_i + w_i.cross(arm_i))
+        v_normal = relative.dot(normal)
+        rate = -v_normal
+        eta = 2.0 * self.damping_ratio(omega * dt) * ti.sqrt(k * m_eff)
+        # the overlap taken linear over the substep: the part of it with overlap > 0
+        start, end = dt, dt
+        if overlap > 0.0:
+            start = 0.0
+        elif rate > 0.0:
+            start = ti.min(dt, -overlap / rate)
+        if rate < 0.0 and overlap > 0.0:
+            end = ti.min(dt, overlap / -rate)
+        span = ti.max(end - start, 0.0)
+        # its mean compressive force (N): the impulse of k delta(s) + eta delta' over it, / dt
+        push = (k * (overlap * span + 0.5 * rate * (end * end - start * start)) + eta * rate * span) / dt
+        push = ti.max(push, 0.0)  # contacts push, never pull: the damper's tail is cut off
+        span /= dt
+        force, torque, energy, new_slip = vec3(0.0), vec3(0.0), 0.0, vec3(0.0)
+        if span > 0.0:
+            v_tangent = relative - v_normal * normal
+            # the stored stretch, turned into the current tangent plane at its length
+            length = slip.norm()
+            new_slip = slip - slip.dot(normal) * normal
+            new_norm = new_slip.norm()
+            if new_norm > 1e-20:
+                new_slip *= length / new_norm
+            new_slip += v_tangent * (span * dt)
+            k_t = TANGENTIAL_STIFFNESS_RATIO * k
+            eta_t = 2.0 * TANGENTIAL_DAMPING_RATIO * ti.sqrt(k_t * TANGENTIAL_STIFFNESS_RATIO * m_eff)
+            f_tangent = (k_t * new_slip + eta_t * v_tangent) * span
+            cap = m.friction[None] * push
+            t_norm = f_tangent.norm()
+            if t_norm > cap:
+                f_tangent *= cap / t_norm
+                new_slip = f_tangent / (k_t * span)  # sliding: the spring carries the Coulomb force
+            force = -push * normal + f_tangent
+            torque = arm_i.cross(f_tangent)
+            energy = 0.5 * k * ti.max(overlap, 0.0) ** 2 + 0.5 * k_t * new_slip.norm_sqr()
+        return force, torque, energy, new_slip
+
+    @ti.func
+    def ground(self, x, v, w, radius, inv_mass, slip, dt):
         """The same against the ground plane y = 0 (nothing when the scene has none)."""
-        force, torque, energy = ti.math.vec3(0.0), ti.math.vec3(0.0), 0.0
-        overlap = radius - x[1]
+        force, torque, energy, new_slip = vec3(0.0), vec3(0.0), 0.0, vec3(0.0)
         if ti.static(self.model.solver.ground):
-            if overlap > 0.0:
-                force, torque, energy = self.spheres(ti.math.vec3(0.0, -1.0, 0.0), overlap, radius, GROUND_RADIUS,
-                                                     inv_mass, 0.0, v, ti.math.vec3(0.0), w, ti.math.vec3(0.0))
-        return force, torque, energy
+            overlap = radius - x[1]
+            if overlap > -ti.abs(v[1]) * dt:
+                force, torque, energy, new_slip = self.spheres(
+                    ti.math.vec3(0.0, -1.0, 0.0), overlap, radius, GROUND_RADIUS, inv_mass, 0.0, v,
+                    ti.math.vec3(0.0), w, ti.math.vec3(0.0), slip, dt)
+        return force, torque, energy, new_slip
+
+
+vec3 = ti.math.vec3

@@ -125,18 +125,35 @@ class Integrator:
         return found
 
     @ti.func
-    def element_projectile_contact(self, i, p):
-        """Contact of element i with projectile p: (force on i, torque on i, energy)."""
+    def projectile_margin(self, p, dt):
+        """Gap (m) within which element-projectile contacts are evaluated: one that may begin
+        within the substep. The element side and the projectile's grid walk both use it."""
+        return self.state.proj_v[p].norm() * dt + 0.25 * self.grid.skin
+
+    @ti.func
+    def element_projectile_contact(self, i, p, dt):
+        """Contact of element i with projectile p over the substep: (force on i, torque on
+        i, energy, new slip)."""
         m, s = self.model, self.state
-        force, torque, energy = vec3(0.0), vec3(0.0), 0.0
+        force, torque, energy, slip = vec3(0.0), vec3(0.0), 0.0, vec3(0.0)
         delta = s.proj_x[p] - self.position(i)
         dist = delta.norm()
         overlap = m.radius[i] + s.proj_radius[p] - dist
-        if overlap > 0.0 and dist > 1e-9:
-            force, torque, energy = self.contacts.spheres(
+        if overlap > -self.projectile_margin(p, dt) and dist > 1e-9:
+            force, torque, energy, slip = self.contacts.spheres(
                 delta / dist, overlap, m.radius[i], s.proj_radius[p], 1.0 / m.mass[i], 1.0 / s.proj_mass[p],
-                s.v[i], s.proj_v[p], s.w[i], vec3(0.0))
-        return force, torque, energy
+                s.v[i], s.proj_v[p], s.w[i], vec3(0.0), s.proj_slip[i, p], dt)
+        return force, torque, energy, slip
+
+    @ti.func
+    def stored_slip(self, i, j, half, count):
+        """The tangential stretch element i's contact with j had last substep (0 if none)."""
+        s = self.state
+        slip = vec3(0.0)
+        for k in range(count):
+            if s.contact_partner[i, k, half] == j:
+                slip = s.contact_slip[i, k, half]
+        return slip
 
     # ------------------------------------------------------------------ the stages
     @ti.func
@@ -144,6 +161,7 @@ class Integrator:
         for _ in range(1):
             self.guards.freeze()
             self.grid.decide()
+            self.state.contact_parity[None] = 1 - self.state.contact_parity[None]
 
     @ti.func
     def stage_grid_clear(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
@@ -209,18 +227,18 @@ class Integrator:
                 continue  # both at rest: force, torques and energy stay as stored
             force, torque_i, torque_j, energy = vec3(0.0), vec3(0.0), vec3(0.0), 0.0
             if s.bond_state[b] == bondlib.INTACT:
-                force, torque_i, torque_j, energy, measures_sqr = bondlib.bond_response(
+                force, torque_i, torque_j, energy, measures = bondlib.bond_response(
                     s.u[i], s.u[j], m.rest_offset[b], s.q[i], s.q[j], s.v[i], s.v[j],
                     s.w[i], s.w[j], m.attach_i[b], m.attach_j[b],
                     m.rest_length[b], m.stiffness[b], m.damping[b])
-                limit = m.limit[b]
-                ratio = measures_sqr / (limit * limit)  # squared ratios: same order, same test
+                ratio = bondlib.failure_ratios(measures, m.limit[b], m.friction_slope[None],
+                                               m.compressive_ratio[None])
                 mode = 0
                 worst = 1.0
-                for k in ti.static(range(4)):
+                for k in ti.static(range(5)):  # tension, shear, bending, twist, compression
                     if ratio[k] > worst:
                         worst = ratio[k]
-                        mode = k + 1
+                        mode = k + 1 if k < 4 else bondlib.COMPRESSION
                 if not m.breakable[None]:
                     mode = 0
                 if not (s.alive[i] and s.alive[j]):
@@ -276,8 +294,14 @@ class Integrator:
                             > WAKE_ACCELERATION:
                         s.asleep_next[i] = 0
                         s.calm_time[i] = 0.0
+            read, write = s.contact_parity[None], 1 - s.contact_parity[None]
             if self.still(i):
-                continue  # not integrated this substep; its bonds' stored energy is unchanged
+                # not integrated this substep: its bonds' stored energy and its contacts stay
+                for k in range(s.contact_count[i, read]):
+                    s.contact_partner[i, k, write] = s.contact_partner[i, k, read]
+                    s.contact_slip[i, k, write] = s.contact_slip[i, k, read]
+                s.contact_count[i, write] = s.contact_count[i, read]
+                continue
             xi, ri = self.position(i), m.radius[i]
             force, torque, stored = self.bond_gather(i, m.mass[i] * m.gravity[None])
             if ti.static(self.crushing):
@@ -288,29 +312,45 @@ class Integrator:
                         stored, m.volume[i], m.element_size[i], self.crush.distribution_modulus,
                         self.crush.finest_size, self.crush.surface_energy)
             energy = 0.0
+            old_count, count = s.contact_count[i, read], 0
             for n in range(g.neighbor_count[i]):
                 j = g.neighbors[i, n]
                 delta = self.position(j) - xi
                 dist = delta.norm()
                 overlap = ri + m.radius[j] - dist
+                # touching, or closing enough to touch within the substep (the normal rate is
+                # the centres': spin moves the contact points across the normal only);
                 # nested tests: Taichi's `and` evaluates every operand, and the bond scan is dear
-                if overlap > 0.0 and dist > 1e-9 and s.alive[j]:
-                    if not self.bonded_intact(i, j):
-                        f, tq, e = self.contacts.spheres(delta / dist, overlap, ri, m.radius[j], 1.0 / m.mass[i],
-                                                         1.0 / m.mass[j], s.v[i], s.v[j], s.w[i], s.w[j])
-                        force += f
-                        torque += tq
-                        energy += 0.5 * e
-            f, tq, e = self.contacts.ground(xi, s.v[i], s.w[i], ri, 1.0 / m.mass[i])
+                if dist > 1e-9 and s.alive[j]:
+                    normal = delta / dist
+                    if overlap > 0.0 or overlap + (s.v[i] - s.v[j]).dot(normal) * dt > 0.0:
+                        if not self.bonded_intact(i, j):
+                            f, tq, e, slip = self.contacts.spheres(
+                                normal, overlap, ri, m.radius[j], 1.0 / m.mass[i], 1.0 / m.mass[j], s.v[i],
+                                s.v[j], s.w[i], s.w[j], self.stored_slip(i, j, read, old_count), dt)
+                            force += f
+                            torque += tq
+                            energy += 0.5 * e
+                            if slip.norm_sqr() > 0.0 and count < s.contact_capacity:
+                                s.contact_partner[i, count, write] = j
+                                s.contact_slip[i, count, write] = slip
+                                count += 1
+            s.contact_count[i, write] = count
+            f, tq, e, slip = self.contacts.ground(xi, s.v[i], s.w[i], ri, 1.0 / m.mass[i], s.ground_slip[i], dt)
+            s.ground_slip[i] = slip
             force += f
             torque += tq
             energy += e
             for p in range(s.n_projectiles):
-                if s.proj_active[p] and s.alive[i] and g.in_grid[i]:
-                    f, tq, e = self.element_projectile_contact(i, p)
+                if s.proj_active[p]:
+                    f, tq, e, slip = vec3(0.0), vec3(0.0), 0.0, vec3(0.0)
+                    if s.alive[i] and g.in_grid[i]:
+                        f, tq, e, slip = self.element_projectile_contact(i, p, dt)
                     force += f
                     torque += tq
                     energy += e
+                    s.proj_slip[i, p] = slip
+                    s.proj_pair_force[i, p] = f
             s.force[i] = force
             s.torque[i] = torque
             # a kinematic element is held by the world: its ground overlap stores no energy
@@ -318,10 +358,7 @@ class Integrator:
 
     @ti.func
     def _pushed_by(self, i, p, force):
-        if self.state.alive[i]:
-            f, _, _ = self.element_projectile_contact(i, p)
-            force -= f
-        return force
+        return force - self.state.proj_pair_force[i, p]  # the element's own contact, reversed
 
     @ti.func
     def stage_projectile_forces(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
@@ -330,10 +367,12 @@ class Integrator:
             force = vec3(0.0)
             if s.proj_active[p]:
                 force = s.proj_mass[p] * self.model.gravity[None]
-                reach = s.proj_radius[p] + self.model.max_radius + 0.5 * g.skin
+                # elements sit within skin / 2 of where they were binned
+                reach = s.proj_radius[p] + self.model.max_radius + 0.5 * g.skin + self.projectile_margin(p, dt)
                 force = g.walk(s.proj_x[p], reach, self._pushed_by, p, force)
-                f, _, _ = self.contacts.ground(s.proj_x[p], s.proj_v[p], vec3(0.0), s.proj_radius[p],
-                                               1.0 / s.proj_mass[p])
+                f, _, _, slip = self.contacts.ground(s.proj_x[p], s.proj_v[p], vec3(0.0), s.proj_radius[p],
+                                                     1.0 / s.proj_mass[p], s.proj_ground_slip[p], dt)
+                s.proj_ground_slip[p] = slip
                 force += f
             s.proj_force[p] = force
 

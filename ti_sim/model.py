@@ -31,8 +31,8 @@ import numpy as np
 import taichi as ti
 
 from . import bonds as bondlib
-from . import crushing
-from .config import ConfigError, restitution_damping_ratio
+from . import contacts, crushing
+from .config import ConfigError
 
 
 @ti.data_oriented
@@ -52,6 +52,7 @@ class Model:
         self.min_radius = float(packing.radii.min())
         self.mean_radius = float(packing.radii.mean())
         self._allocate(n, max(self.n_bonds, 1))
+        self._tabulated_restitution = None
         self._upload(packing, mass, inertia, kin, consts)
         if crush is not None:
             self.volume.from_numpy(packing.volumes.astype(np.float32))
@@ -88,10 +89,13 @@ class Model:
         self.gravity = ti.Vector.field(3, f32, ())
         self.youngs_modulus = ti.field(f32, ())
         self.restitution = ti.field(f32, ())
-        self.contact_zeta = ti.field(f32, ())
+        self.contact_zeta_row = ti.field(f32, contacts.TABLE_H)  # zeta over omega dt for this e
+        self.contact_omega_sqr = ti.field(f32, ())  # contacts are softened to omega <= this^0.5
         self.friction = ti.field(f32, ())
         self.global_damping = ti.field(f32, ())
         self.sleep_speed = ti.field(f32, ())
+        self.friction_slope = ti.field(f32, ())     # tan(phi) of the bonds' Mohr-Coulomb envelope
+        self.compressive_ratio = ti.field(f32, ())  # bonds' compressive / tensile strength
         self.breakable = ti.field(ti.i32, ())  # 0 while settling: bonds hold at any strain
 
     def _upload(self, packing, mass, inertia, kin, consts):
@@ -130,12 +134,12 @@ class Model:
         self.material = material
         return consts
 
-    def _bound_step(self, contacts):
+    def _bound_step(self, contact_material):
         """omega_max, gamma_max, dt_limit and dt_max for the bonds as built and contacts of the
-        material `contacts` (its E and restitution)."""
+        material `contact_material` (its E and restitution)."""
         mass, inertia = self._mass_properties
         solver = self.solver
-        omega, gamma = bondlib.stability_limits(self.packing, self._bond_constants, mass, inertia, contacts,
+        omega, gamma = bondlib.stability_limits(self.packing, self._bond_constants, mass, inertia, contact_material,
                                                 ground=solver.ground)
         limit = float(bondlib.stable_step(omega, gamma))
         if solver.dt is not None and solver.dt > limit:
@@ -147,7 +151,7 @@ class Model:
         """The stable step bound of this material and packing, s."""
         self.dt_max = solver.dt if solver.dt is not None else solver.dt_safety * self.dt_limit
         """The solver's substep, s: solver.dt, or dt_safety times the bound."""
-        self.contact_material = contacts
+        self.contact_material = contact_material
 
     def set_material(self, material):
         """Another material of the same density on the same packing, without a recompile:
@@ -172,15 +176,20 @@ class Model:
         e = restitution if restitution is not None else m.restitution
         if (e_young, e) != (self.contact_material.youngs_modulus, self.contact_material.restitution):
             self._bound_step(dataclasses.replace(m, youngs_modulus=e_young, restitution=e))
+        self.contact_omega_sqr[None] = (contacts.H_MAX / self.dt_max) ** 2
         self.gravity[None] = gravity if gravity is not None else s.gravity
         self.youngs_modulus[None] = e_young
         self.restitution[None] = e
-        self.contact_zeta[None] = restitution_damping_ratio(e)
+        if e != self._tabulated_restitution:
+            self.contact_zeta_row.from_numpy(contacts.damping_row(e))
+            self._tabulated_restitution = e
         self.friction[None] = friction if friction is not None else m.friction
         self.damping_rate = global_damping if global_damping is not None else s.global_damping
         """1/s, the global damping (a host copy: the energy guard reads it every substep)."""
         self.global_damping[None] = self.damping_rate
         self.sleep_speed[None] = s.sleep_speed
+        self.compressive_ratio[None] = m.compressive_strength_ratio
+        self.friction_slope[None] = bondlib.friction_slope(m.compressive_strength_ratio)
         self.breakable[None] = 1
 
     def relax(self, damping_rate: float):

@@ -12,12 +12,16 @@ Fields (N elements, B bonds, P projectile slots; float32 unless said, SI units):
 | asleep, asleep_next, calm_time, sleep_force, sleep_torque | (N,) | sleeping only: integrated flag, flag decided this substep, s below the sleep speed, bond pull when it fell asleep |
 | crush_pending, crush_top_size | (N,) | crushing only: due this substep; x_max of its product, m |
 | kinetic, gravity_energy, contact_energy | (N,) | J, at the substep's start |
-| bond_state | (B,) i32 | 0 intact, else the break mode (1 tension, 2 shear, 3 bending, 4 twist, 5 crush) |
+| bond_state | (B,) i32 | 0 intact, else the break mode (1 tension, 2 shear, 3 bending, 4 twist, 5 crush, 6 compression) |
 | bond_force, bond_torque_i, bond_torque_j | (B, 3) | on element i (j gets -force), N and N m |
 | bond_energy | (B,) | J |
 | proj_x, proj_v | (P, 3) | projectile centre m, velocity m/s |
 | proj_radius, proj_mass, proj_active | (P,) | m, kg, i32 (inactive slots have radius 0) |
-| broken_count | (6,) i32 | breaks by mode |
+| contact_partner, contact_slip, contact_count | (N, C, 2) i32, (N, C, 2, 3), (N, 2) i32 | each element's touching neighbours and the tangential spring's stretch toward each (m, j's contact point from i's), double-buffered: a substep reads half `contact_parity` and writes the other |
+| ground_slip | (N, 3) | the same against the ground |
+| proj_slip, proj_pair_force | (N, P, 3) | against each projectile; the force of that contact on the element this substep, N |
+| proj_ground_slip | (P, 3) | a projectile against the ground |
+| broken_count | (7,) i32 | breaks by mode |
 | log_* | (capacity,) | the break log: bond, mode, time s, position m; log_count breaks so far |
 
 Host-side clocks `time` (s) and `projectiles_used` travel with the snapshot.
@@ -70,6 +74,16 @@ class State:
         self.proj_active = ti.field(i32, p)
         self.proj_force = ti.Vector.field(3, f32, p)
         self.proj_kinetic = ti.field(f32, p)
+        c = solver.neighbor_capacity
+        self.contact_capacity = c
+        self.contact_partner = ti.field(i32, (n, c, 2))
+        self.contact_slip = ti.Vector.field(3, f32, (n, c, 2))
+        self.contact_count = ti.field(i32, (n, 2))
+        self.contact_parity = ti.field(i32, ())
+        self.ground_slip = ti.Vector.field(3, f32, n)
+        self.proj_slip = ti.Vector.field(3, f32, (n, p))
+        self.proj_pair_force = ti.Vector.field(3, f32, (n, p))
+        self.proj_ground_slip = ti.Vector.field(3, f32, p)
         self.broken_count = ti.field(i32, len(bondlib.MODES) + 1)
         cap = solver.break_log_capacity
         self.log_capacity = cap
@@ -107,6 +121,8 @@ class State:
             self.proj_active[p] = 0
             self.proj_radius[p] = 0.0  # inactive balls are not drawn
             self.proj_kinetic[p] = 0.0
+            self.proj_ground_slip[p] = ti.math.vec3(0.0)
+        self.contact_parity[None] = 0
         for i in self.kinetic:
             if ti.static(hasattr(self, "asleep")):
                 self.asleep[i] = 0
@@ -114,6 +130,12 @@ class State:
                 self.calm_time[i] = 0.0
             self.kinetic[i] = 0.0
             self.contact_energy[i] = 0.0
+            self.ground_slip[i] = ti.math.vec3(0.0)
+            for h in ti.static(range(2)):
+                self.contact_count[i, h] = 0
+            for p in range(self.n_projectiles):
+                self.proj_slip[i, p] = ti.math.vec3(0.0)
+                self.proj_pair_force[i, p] = ti.math.vec3(0.0)
             self.gravity_energy[i] = 0.0
         for k in self.broken_count:
             self.broken_count[k] = 0
@@ -133,6 +155,10 @@ class State:
         self.proj_mass[slot] = mass
         self.proj_active[slot] = 1
         self.proj_force[slot] = ti.math.vec3(0.0)
+        self.proj_ground_slip[slot] = ti.math.vec3(0.0)
+        for i in self.u:  # a reused slot starts with no contacts
+            self.proj_slip[i, slot] = ti.math.vec3(0.0)
+            self.proj_pair_force[i, slot] = ti.math.vec3(0.0)
 
     def arrays(self, rest_position) -> dict:
         """Element and projectile state as numpy arrays, positions absolute (one sync)."""

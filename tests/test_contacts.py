@@ -1,0 +1,146 @@
+"""The contact law at the step the solver runs (world.dt_max), against closed forms.
+
+Normal restitution: an isolated pair with a linear spring-dashpot rebounds at e times its
+approach speed, whatever the phase at which the contact begins. Oblique impact of a solid
+sphere on a rigid plane with Coulomb friction (rigid-body solution, e.g. Brach, Mechanical
+Impact Dynamics, 1991, ch. 4; Wu, Thornton & Li, Powder Technology 2009): with
+tan(theta) >= 3.5 mu (1 + e) the contact slides throughout, v_t'/v_t = 1 - mu (1 + e) /
+tan(theta) and omega R = 2.5 mu (1 + e) v_n; below it the contact point stops slipping and
+v_t' = 5/7 v_t. Chung & Ooi (Granular Matter 13:643, 2011), Test 4 (alumina, e = 0.98, mu =
+0.092): v_t'/v_t rises from about 0.6 at small angles to 1 at grazing incidence, and the
+spin peaks at the transition.
+"""
+import math
+
+import numpy as np
+import pytest
+
+from ti_sim.config import MaterialConfig, Projectile, SolverConfig
+from ti_sim.world import World
+
+from .bodies import spheres
+
+RADIUS = 0.05
+NO_GRAVITY = SolverConfig(gravity=(0.0, 0.0, 0.0))
+FREE_SPACE = SolverConfig(gravity=(0.0, 0.0, 0.0), ground=False)
+RESTITUTIONS = (0.1, 0.2, 0.4, 0.6, 0.8, 1.0)
+GAPS = (0.0003, 0.0011, 0.0019)
+"""Starting gaps, m: the contact begins at a different fraction of a substep for each."""
+
+
+def rebounds(world, start, restitutions=RESTITUTIONS):
+    """{e: [rebound / approach for each gap]} with `start(gap)` setting up one run."""
+    out = {}
+    for e in restitutions:
+        world.set_parameters(restitution=e, friction=0.0)
+        out[e] = []
+        for gap in GAPS:
+            world.reset()
+            out[e].append(start(world, gap))
+    return out
+
+
+def assert_restitution(measured, tolerance):
+    worst = max(abs(r / e - 1.0) for e, runs in measured.items() for r in runs)
+    print({e: [round(r, 4) for r in runs] for e, runs in measured.items()})
+    assert worst <= tolerance, f"restitution off by up to {100 * worst:.2f}% (allowed {100 * tolerance:g}%)"
+
+
+def test_sphere_on_ground_rebounds_at_e_at_the_default_step(arch):
+    world = World(spheres([[0.0, 0.3, 0.0]], RADIUS), MaterialConfig(), NO_GRAVITY)
+
+    def start(w, gap):
+        w.set_state(x=np.array([[0.0, RADIUS + gap, 0.0]], np.float32), v=np.array([[0.0, -1.0, 0.0]], np.float32))
+        w.advance(0.05)  # at the solver's own step
+        return float(w.read_state()["v"][0, 1])
+    assert_restitution(rebounds(world, start), 0.03)
+
+
+def test_two_spheres_rebound_at_e_at_the_default_step(cpu):
+    world = World(spheres([[0.0, 0.0, 0.0], [0.2, 0.0, 0.0]], RADIUS), MaterialConfig(), FREE_SPACE)
+
+    def start(w, gap):
+        w.set_state(x=np.array([[0.0, 0.0, 0.0], [2 * RADIUS + gap, 0.0, 0.0]], np.float32),
+                    v=np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]], np.float32))
+        w.advance(0.05)
+        v = w.read_state()["v"]
+        return float(v[1, 0] - v[0, 0]) / 2.0
+    assert_restitution(rebounds(world, start), 0.03)
+
+
+def test_projectile_rebounds_from_an_element_at_e_at_the_default_step(cpu):
+    world = World(spheres([[0.0, 0.0, 0.0]], RADIUS), MaterialConfig(), FREE_SPACE)
+    ball_radius, speed = 0.04, 3.0
+
+    def start(w, gap):
+        w.throw(Projectile(position=(RADIUS + ball_radius + gap, 0.0, 0.0), velocity=(-speed, 0.0, 0.0),
+                           radius=ball_radius, density=2000.0))
+        w.advance(0.05)
+        st = w.read_state()
+        return float(st["proj_v"][0, 0] - st["v"][0, 0]) / speed
+    assert_restitution(rebounds(world, start), 0.03)
+
+
+def test_restitution_at_an_eighth_of_the_step(cpu):
+    """The small-step limit: the same law, resolved finer."""
+    world = World(spheres([[0.0, 0.0, 0.0], [0.2, 0.0, 0.0]], RADIUS), MaterialConfig(), FREE_SPACE)
+
+    def start(w, gap):
+        w.set_state(x=np.array([[0.0, 0.0, 0.0], [2 * RADIUS + gap, 0.0, 0.0]], np.float32),
+                    v=np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]], np.float32))
+        w.advance(0.02, dt_max=w.dt_max / 8.0)
+        v = w.read_state()["v"]
+        return float(v[1, 0] - v[0, 0]) / 2.0
+    assert_restitution(rebounds(world, start, (0.3, 0.9)), 0.01)
+
+
+def oblique(world, degrees, speed=1.0):
+    """(v_t'/v_t, omega R / v_n, v_n'/v_n) of a non-spinning sphere hitting the ground at
+    `degrees` from the normal."""
+    theta = math.radians(degrees)
+    v_t, v_n = speed * math.sin(theta), speed * math.cos(theta)
+    world.reset()
+    world.set_state(x=np.array([[0.0, RADIUS + 5e-4, 0.0]], np.float32),
+                    v=np.array([[v_t, -v_n, 0.0]], np.float32))
+    world.advance(0.05)
+    st = world.read_state()
+    return float(st["v"][0, 0]) / v_t, -float(st["w"][0, 2]) * RADIUS / v_n, float(st["v"][0, 1]) / v_n
+
+
+@pytest.mark.parametrize("friction, restitution", [(0.5, 0.5), (0.092, 0.98), (0.3, 0.3)])
+def test_oblique_impact_slides_as_the_rigid_body_solution(cpu, friction, restitution):
+    world = World(spheres([[0.0, 0.3, 0.0]], RADIUS), MaterialConfig(friction=friction, restitution=restitution),
+                  NO_GRAVITY)
+    # well past the onset: near it the tangential spring's compliance still shows (Maw, Barber
+    # & Fawcett, Wear 38:101, 1976)
+    clear = math.degrees(math.atan(1.4 * 3.5 * friction * (1.0 + restitution)))
+    for degrees in np.linspace(clear, 85.0, 4):
+        ratio, spin, normal = oblique(world, degrees)
+        rigid = 1.0 - friction * (1.0 + restitution) / math.tan(math.radians(degrees))
+        rigid_spin = 2.5 * friction * (1.0 + restitution)
+        print(f"{degrees:.1f} deg: v_t'/v_t {ratio:.4f} (rigid {rigid:.4f}), omega R / v_n {spin:.4f} "
+              f"(rigid {rigid_spin:.4f}), v_n'/v_n {normal:.4f}")
+        assert ratio == pytest.approx(rigid, rel=0.02)
+        assert spin == pytest.approx(rigid_spin, rel=0.02)
+        assert normal == pytest.approx(restitution, rel=0.03)
+
+
+def test_oblique_impact_sticks_below_the_onset_and_follows_chung_ooi(cpu):
+    """Rolling branch at e = 0.5, mu = 0.5: 5/7 (the tangential spring's compliance costs the
+    contact point a little more slip); and the Chung & Ooi Test 4 trend at e = 0.98."""
+    world = World(spheres([[0.0, 0.3, 0.0]], RADIUS), MaterialConfig(friction=0.5, restitution=0.5), NO_GRAVITY)
+    for degrees in (3.0, 8.0):
+        ratio, _, _ = oblique(world, degrees)
+        print(f"mu 0.5, e 0.5, {degrees} deg: v_t'/v_t {ratio:.4f} (rigid {5 / 7:.4f})")
+        assert ratio == pytest.approx(5.0 / 7.0, rel=0.025)
+    world.set_parameters(friction=0.092, restitution=0.98)
+    angles = (5.0, 15.0, 25.0, 35.0, 45.0, 60.0, 75.0, 85.0)
+    runs = [oblique(world, a) for a in angles]
+    ratios = [r[0] for r in runs]
+    spins = [r[1] * math.cos(math.radians(a)) for r, a in zip(runs, angles)]  # omega R / |v|
+    print("C&O Test 4:", [f"{a:g}: {r:.3f} / {s:.3f}" for a, r, s in zip(angles, ratios, spins)])
+    assert all(b >= a - 0.01 for a, b in zip(ratios, ratios[1:])), "v_t'/v_t must rise with the angle"
+    assert 0.55 <= ratios[0] <= 5.0 / 7.0 + 0.01 and ratios[-1] >= 0.97
+    onset = math.degrees(math.atan(3.5 * 0.092 * 1.98))
+    peak = angles[int(np.argmax(spins))]
+    assert abs(peak - onset) <= 12.0, f"spin peaks at {peak} deg, the transition is at {onset:.0f} deg"
