@@ -32,14 +32,16 @@ from ti_sim.control import fragments
 from ti_sim.packing import pack_mesh
 from ti_sim.world import World
 
-RADIUS = 0.5
-"""Sphere radius, m."""
-SPACING = 0.056
+RADIUS = 0.1
+"""Sphere radius, m: a laboratory sample, small enough that its weight strains it 30 times
+less than the slowest impact (at 0.5 m its own weight crushes the soft default material)."""
+SPACING = 0.0112
 """Grid step of the packing, m: about 3,000 elements in the sphere."""
-SPEEDS = (0.25, 0.5, 1.0, 2.0, 3.0, 4.0, 6.0, 8.0)
+SPEEDS = (0.25, 0.5, 1.0, 2.0, 2.5, 3.0, 4.0, 6.0, 8.0)
 """Impact speeds, m/s."""
-DURATION = 0.12
-"""Seconds simulated from the impact: the stress waves have crossed the sphere ~10 times."""
+DURATION = 0.03
+"""Seconds simulated from the impact: the stress waves cross the sphere (2R / sqrt(E / rho)
+= 1.4 ms) about 20 times."""
 TAU_RANGE = (2, 150)
 """Fragment sizes (elements) the exponent is fitted over."""
 MIN_FRAGMENTS_FOR_TAU = 20

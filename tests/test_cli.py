@@ -22,7 +22,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MAIN = os.path.join(ROOT, "main.py")
 RES = (160, 90)
 RES_ARG = f"{RES[0]}x{RES[1]}"
-MODES = ("tension", "shear", "bending", "twist", "crush", "compression")
+MODES = ("tension", "shear", "bending", "twist", "crush")
 STAGES = ("sim", "dust", "raster", "volume", "composite")
 FRAME_KEYS = ("frame", "t", "substeps", "elements_alive", "bonds_intact", "bonds_broken",
               "kinetic_energy", "elastic_energy", "ms")

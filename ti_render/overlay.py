@@ -10,9 +10,8 @@ from ti_sim import bonds as bondlib
 KINDS = ("off", "brittleness", "bond level", "broken bonds", "elements", "dust bricks")
 NEEDS_MAP = ("brittleness", "bond level")
 MODE_COLOURS = {bondlib.MODES[k]: c for k, c in enumerate(
-    [(0.95, 0.3, 0.2), (0.95, 0.8, 0.2), (0.3, 0.8, 0.95), (0.75, 0.4, 0.95), (0.6, 0.6, 0.6),
-     (0.3, 0.9, 0.4)])}
-"""Colour of each break mode (tension, shear, bending, twist, crush, compression)."""
+    [(0.95, 0.3, 0.2), (0.95, 0.8, 0.2), (0.3, 0.8, 0.95), (0.75, 0.4, 0.95), (0.6, 0.6, 0.6)])}
+"""Colour of each break mode (tension, shear, bending, twist, crush)."""
 HIDDEN = -1.0e4
 """Where points that are not shown go (GGUI draws every point of a field)."""
 

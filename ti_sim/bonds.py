@@ -11,11 +11,11 @@ import taichi as ti
 
 from .rigid import quat_conj, quat_mul, quat_rotate, quat_to_rotvec
 
-# Break modes, as logged and reported; 0 means the bond is intact. "crush": an end element was
-# crushed into debris; "compression": the bond failed under compression (the cut-off below).
-MODES = ("tension", "shear", "bending", "twist", "crush", "compression")
+# Break modes, as logged and reported; 0 means the bond is intact ("crush": an end element was
+# crushed into debris).
+MODES = ("tension", "shear", "bending", "twist", "crush")
 INTACT = 0
-TENSION, SHEAR, BENDING, TWIST, CRUSH, COMPRESSION = 1, 2, 3, 4, 5, 6
+TENSION, SHEAR, BENDING, TWIST, CRUSH = 1, 2, 3, 4, 5
 
 
 def friction_slope(compressive_strength_ratio: float) -> float:
@@ -28,27 +28,26 @@ def friction_slope(compressive_strength_ratio: float) -> float:
 
 
 @ti.func
-def failure_ratios(measures, limit, friction, compressive_ratio):
+def failure_ratios(measures, limit, friction):
     """Squared ratios of each break measure to its limit (a ratio above 1 breaks the bond),
-    for the modes tension, shear, bending, twist, compression.
+    for the modes tension, shear, bending, twist.
 
     Mohr-Coulomb with a tension cut-off, in strains (k_n = E A / L and k_s = a E A / L make the
     face's mean stresses E times them): a compressive strain eps_c raises the shear limit to
-    gamma_0 + tan(phi) eps_c and the twist limit in the same proportion; bending opens one
-    side of the face in tension, so eps_c raises its limit by (1 + eps_c / eps_t); compression
-    beyond compressive_ratio * eps_t fails the bond outright. measures = (signed normal
-    strain, shear strain^2, bending angle^2, twist angle^2); limit = (eps_t, gamma_0, bending
-    angle, twist angle), each already times the bond's multiplier p."""
+    gamma_0 + tan(phi) eps_c and the twist limit in the same proportion; bending opens one side
+    of the face in tension, so eps_c raises its limit by (1 + eps_c / eps_t). Compression alone
+    never breaks a bond: a squeezed contact fails only in shear, far past the tensile strength.
+    measures = (signed normal strain, shear strain^2, bending angle^2, twist angle^2); limit =
+    (eps_t, gamma_0, bending angle, twist angle), each already times the bond's multiplier p."""
     strain = measures[0]
     squeeze = ti.max(-strain, 0.0)
     tension = ti.max(strain, 0.0) / limit[0]
     shear_limit = limit[1] + friction * squeeze
     widen = shear_limit / limit[1]
     bend_limit = limit[2] * (1.0 + squeeze / limit[0])
-    crush = squeeze / (compressive_ratio * limit[0])
     return ti.Vector([tension * tension, measures[1] / (shear_limit * shear_limit),
                       measures[2] / (bend_limit * bend_limit),
-                      measures[3] / (limit[3] * limit[3] * widen * widen), crush * crush])
+                      measures[3] / (limit[3] * limit[3] * widen * widen)])
 
 
 def element_mass_properties(volumes, density):

@@ -231,14 +231,13 @@ class Integrator:
                     s.u[i], s.u[j], m.rest_offset[b], s.q[i], s.q[j], s.v[i], s.v[j],
                     s.w[i], s.w[j], m.attach_i[b], m.attach_j[b],
                     m.rest_length[b], m.stiffness[b], m.damping[b])
-                ratio = bondlib.failure_ratios(measures, m.limit[b], m.friction_slope[None],
-                                               m.compressive_ratio[None])
+                ratio = bondlib.failure_ratios(measures, m.limit[b], m.friction_slope[None])
                 mode = 0
                 worst = 1.0
-                for k in ti.static(range(5)):  # tension, shear, bending, twist, compression
+                for k in ti.static(range(4)):
                     if ratio[k] > worst:
                         worst = ratio[k]
-                        mode = k + 1 if k < 4 else bondlib.COMPRESSION
+                        mode = k + 1
                 if not m.breakable[None]:
                     mode = 0
                 if not (s.alive[i] and s.alive[j]):

@@ -95,7 +95,6 @@ class Model:
         self.global_damping = ti.field(f32, ())
         self.sleep_speed = ti.field(f32, ())
         self.friction_slope = ti.field(f32, ())     # tan(phi) of the bonds' Mohr-Coulomb envelope
-        self.compressive_ratio = ti.field(f32, ())  # bonds' compressive / tensile strength
         self.breakable = ti.field(ti.i32, ())  # 0 while settling: bonds hold at any strain
 
     def _upload(self, packing, mass, inertia, kin, consts):
@@ -188,7 +187,6 @@ class Model:
         """1/s, the global damping (a host copy: the energy guard reads it every substep)."""
         self.global_damping[None] = self.damping_rate
         self.sleep_speed[None] = s.sleep_speed
-        self.compressive_ratio[None] = m.compressive_strength_ratio
         self.friction_slope[None] = bondlib.friction_slope(m.compressive_strength_ratio)
         self.breakable[None] = 1
 

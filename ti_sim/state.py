@@ -12,7 +12,7 @@ Fields (N elements, B bonds, P projectile slots; float32 unless said, SI units):
 | asleep, asleep_next, calm_time, sleep_force, sleep_torque | (N,) | sleeping only: integrated flag, flag decided this substep, s below the sleep speed, bond pull when it fell asleep |
 | crush_pending, crush_top_size | (N,) | crushing only: due this substep; x_max of its product, m |
 | kinetic, gravity_energy, contact_energy | (N,) | J, at the substep's start |
-| bond_state | (B,) i32 | 0 intact, else the break mode (1 tension, 2 shear, 3 bending, 4 twist, 5 crush, 6 compression) |
+| bond_state | (B,) i32 | 0 intact, else the break mode (1 tension, 2 shear, 3 bending, 4 twist, 5 crush) |
 | bond_force, bond_torque_i, bond_torque_j | (B, 3) | on element i (j gets -force), N and N m |
 | bond_energy | (B,) | J |
 | proj_x, proj_v | (P, 3) | projectile centre m, velocity m/s |
@@ -21,7 +21,7 @@ Fields (N elements, B bonds, P projectile slots; float32 unless said, SI units):
 | ground_slip | (N, 3) | the same against the ground |
 | proj_slip, proj_pair_force | (N, P, 3) | against each projectile; the force of that contact on the element this substep, N |
 | proj_ground_slip | (P, 3) | a projectile against the ground |
-| broken_count | (7,) i32 | breaks by mode |
+| broken_count | (6,) i32 | breaks by mode |
 | log_* | (capacity,) | the break log: bond, mode, time s, position m; log_count breaks so far |
 
 Host-side clocks `time` (s) and `projectiles_used` travel with the snapshot.
