@@ -158,6 +158,8 @@ def _plot(rows, v_c):
     right.semilogx(speeds, [r["broken_share"] for r in rows], "^-", label="bonds broken")
     if math.isfinite(v_c):
         right.axvline(v_c, color="k", ls=":", lw=1, label=f"threshold {v_c:g} m/s")
+    right.set_xticks(speeds, [f"{v:g}" for v in speeds])
+    right.minorticks_off()
     right.set_xlabel("impact speed (m/s)")
     right.set_ylabel("share of the mass / bonds")
     right.legend(fontsize=8)

@@ -37,7 +37,11 @@ SCENE = Scene(
     # limits high enough for the soft material to carry the arms' own weight at p0
     material=MaterialConfig(density=2400.0, youngs_modulus=5.0e7, tensile_strain_limit=4.5e-3,
                             shear_strain_limit=1.8e-2, bending_angle_limit=0.09,
-                            twist_angle_limit=0.12, restitution=0.3, friction=0.6),
+                            twist_angle_limit=0.12, restitution=0.3, friction=0.6,
+                            # the hierarchy's levels are set for bonds whose shear strength does
+                            # not grow with compression: at the default 10, shear-proof bonds
+                            # under the ball pass the blow on and the shoulders split at 4 m/s
+                            compressive_strength_ratio=1.0),
     crush=CrushConfig(enabled=False),
     control=ControlConfig(mode="hierarchy", map=os.path.join(ASSETS, "statue_map.png"),
                           map_axis="z", p0=0.4, pH=1.6, exponent=2.0, levels=6),
