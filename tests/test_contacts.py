@@ -144,3 +144,62 @@ def test_oblique_impact_sticks_below_the_onset_and_follows_chung_ooi(cpu):
     onset = math.degrees(math.atan(3.5 * 0.092 * 1.98))
     peak = angles[int(np.argmax(spins))]
     assert abs(peak - onset) <= 12.0, f"spin peaks at {peak} deg, the transition is at {onset:.0f} deg"
+
+
+def hertz_impact(world, partner_speed):
+    """Step one substep at a time through an elastic impact: (peak force N, largest overlap m,
+    duration s) of element 0 (against element 1 moving at partner_speed, or the ground)."""
+    dt = world.dt_max
+    st = world.read_state()
+    mass = float(world.model.mass.to_numpy()[0])
+    peak_force, peak_overlap, steps = 0.0, 0.0, 0
+    for _ in range(200000):
+        v_before = st["v"][0].copy()
+        world.substep(dt, world.time, 0.0)
+        world.time += dt
+        st = world.read_state()
+        if len(st["x"]) > 1:
+            overlap = 2 * RADIUS_HERTZ - float(np.linalg.norm(st["x"][1] - st["x"][0]))
+        else:
+            overlap = RADIUS_HERTZ - float(st["x"][0, 1])
+        force = mass * float(np.linalg.norm(st["v"][0] - v_before)) / dt
+        if overlap > 0.0:
+            steps += 1
+            peak_force, peak_overlap = max(peak_force, force), max(peak_overlap, overlap)
+        elif steps:
+            return peak_force, peak_overlap, steps * dt, dt
+    raise AssertionError("the contact did not end")
+
+
+RADIUS_HERTZ = 0.01
+
+
+@pytest.mark.parametrize("case", ["sphere-plane", "sphere-sphere"])
+def test_hertz_impact_matches_the_closed_form(cpu, case):
+    """Chung & Ooi's Tests 1-2 (elastic normal impact of a sphere on a rigid plane and of two
+    identical spheres) against Hertz (Johnson, Contact Mechanics, 11.1): delta_max = (15 m* v^2
+    / (16 E* sqrt(R*)))^(2/5), F_max = 4/3 E* sqrt(R*) delta_max^(3/2), t_c = 2.943 delta_max /
+    v, for v the approach speed. Glass-like spheres (E = 4.8e10 Pa, nu = 0.2, 2800 kg/m^3, R =
+    1 cm) at 1 m/s, at the solver's own step; within 5%."""
+    material = MaterialConfig(density=2800.0, youngs_modulus=4.8e10, restitution=1.0, friction=0.0,
+                              contact_law="hertz", poisson_ratio=0.2)
+    r, nu, e_mod = RADIUS_HERTZ, 0.2, 4.8e10
+    mass = 2800.0 * 4.0 / 3.0 * math.pi * r ** 3
+    if case == "sphere-plane":
+        world = World(spheres([[0.0, 0.3, 0.0]], r), material, NO_GRAVITY)
+        world.set_state(x=np.array([[0.0, r, 0.0]], np.float32), v=np.array([[0.0, -1.0, 0.0]], np.float32))
+        e_star, r_star, m_star, approach = e_mod / (1 - nu * nu), r, mass, 1.0
+    else:
+        world = World(spheres([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0]], r), material, FREE_SPACE)
+        world.set_state(x=np.array([[0.0, 0.0, 0.0], [2 * r, 0.0, 0.0]], np.float32),
+                        v=np.array([[0.5, 0.0, 0.0], [-0.5, 0.0, 0.0]], np.float32))
+        e_star, r_star, m_star, approach = e_mod / (2 * (1 - nu * nu)), r / 2, mass / 2, 1.0
+    delta = (15 * m_star * approach ** 2 / (16 * e_star * math.sqrt(r_star))) ** 0.4
+    force = 4.0 / 3.0 * e_star * math.sqrt(r_star) * delta ** 1.5
+    duration = 2.943 * delta / approach
+    f, d, t, dt = hertz_impact(world, 0.5)
+    print(f"{case}: F {f:.4g} N (Hertz {force:.4g}), delta {d:.4g} m ({delta:.4g}), t_c {t:.4g} s "
+          f"({duration:.4g}), {duration / dt:.0f} substeps")
+    assert f == pytest.approx(force, rel=0.05)
+    assert d == pytest.approx(delta, rel=0.05)
+    assert t == pytest.approx(duration, rel=0.05)

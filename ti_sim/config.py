@@ -33,6 +33,9 @@ def _in_range(owner: str, name: str, value: float, lo: float, hi: float,
         raise ConfigError(f"{owner}.{name} must lie in {left}{lo}, {hi}{right}, got {value!r}.")
 
 
+CONTACT_LAWS = ("linear", "hertz")
+
+
 @dataclass(frozen=True)
 class MaterialConfig:
     """Bulk material of an object made of bonded elements."""
@@ -71,9 +74,19 @@ class MaterialConfig:
     """Coefficient of restitution of contacts (element-element, ground, projectile), in (0, 1]."""
     friction: float = 0.5
     """Coulomb friction coefficient of contacts, >= 0."""
+    contact_law: str = "linear"
+    """"linear": a spring-dashpot softened to last 10 substeps, whose restitution is exact at
+    the solver's step; "hertz": Hertz-Mindlin (no-slip), F_n = 4/3 E* sqrt(R* delta) delta,
+    k_t = 8 G* sqrt(R* delta), damped as in Tsuji et al. (1992) for the restitution, at the
+    material's own stiffness (contacts.ContactLaw). Fixed at build (it selects code)."""
+    poisson_ratio: float = 0.25
+    """Poisson's ratio nu, in [0, 0.5): E* and G* of the Hertz-Mindlin law (only there)."""
 
     def __post_init__(self):
         owner = "material"
+        if self.contact_law not in CONTACT_LAWS:
+            raise ConfigError(f"material.contact_law must be one of {', '.join(CONTACT_LAWS)}, got {self.contact_law!r}.")
+        _in_range(owner, "poisson_ratio", self.poisson_ratio, 0.0, 0.5, hi_open=True)
         for name in ("density", "youngs_modulus", "shear_ratio", "tensile_strain_limit",
                      "shear_strain_limit", "bending_angle_limit", "twist_angle_limit"):
             _positive(owner, name, getattr(self, name))

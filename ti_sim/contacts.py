@@ -143,6 +143,7 @@ class ContactLaw:
 
     def __init__(self, model):
         self.model = model
+        self.hertz = model.material.contact_law == "hertz"  # selects the normal law at compile time
         self.h_step = 2.0 * H_MAX / (TABLE_H - 1)
 
     @ti.func
@@ -154,35 +155,24 @@ class ContactLaw:
         return (1.0 - f) * m.contact_zeta_row[k] + f * m.contact_zeta_row[k + 1]
 
     @ti.func
-    def spheres(self, normal, overlap, r_i, r_j, inv_mass_i, inv_mass_j, v_i, v_j, w_i, w_j, slip, dt):
+    def spheres(self, normal, overlap, r_i, r_j, inv_mass_i, inv_mass_j, v_i, v_j, w_i, w_j, slip, dt,
+                rigid: ti.template()):
         """(force on i, torque on i, stored energy, new slip) of sphere i against sphere j over
         a substep dt; `normal` from i toward j, overlap > 0 when they interpenetrate (a contact
-        about to begin within the substep counts), inv_mass_j = 0 for an immovable body.
-        `slip` is the tangential spring's stretch (j's contact point relative to i's, m)."""
+        about to begin within the substep counts), inv_mass_j = 0 for an immovable body, rigid:
+        j does not deform (the ground, a ball). `slip` is the tangential spring's stretch (j's
+        contact point relative to i's, m)."""
         m = self.model
         m_eff = 1.0 / (inv_mass_i + inv_mass_j)
-        k = ti.min(contact_stiffness(m.youngs_modulus[None], effective_radius(r_i, r_j)),
-                   m_eff * m.contact_omega_sqr[None])
-        omega = ti.sqrt(k / m_eff)
         arm_i = normal * (r_i - 0.5 * ti.max(overlap, 0.0))
         arm_j = -normal * (r_j - 0.5 * ti.max(overlap, 0.0))
         relative = (v_j + w_j.cross(arm_j)) - (v_i + w_i.cross(arm_i))
         v_normal = relative.dot(normal)
-        rate = -v_normal
-        eta = 2.0 * self.damping_ratio(omega * dt) * ti.sqrt(k * m_eff)
-        # the overlap taken linear over the substep: the part of it with overlap > 0
-        start, end = dt, dt
-        if overlap > 0.0:
-            start = 0.0
-        elif rate > 0.0:
-            start = ti.min(dt, -overlap / rate)
-        if rate < 0.0 and overlap > 0.0:
-            end = ti.min(dt, overlap / -rate)
-        span = ti.max(end - start, 0.0)
-        # its mean compressive force (N): the impulse of k delta(s) + eta delta' over it, / dt
-        push = (k * (overlap * span + 0.5 * rate * (end * end - start * start)) + eta * rate * span) / dt
-        push = ti.max(push, 0.0)  # contacts push, never pull: the damper's tail is cut off
-        span /= dt
+        push, span, k_t, eta_t, stored = 0.0, 0.0, 0.0, 0.0, 0.0
+        if ti.static(self.hertz):
+            push, span, k_t, eta_t, stored = self.hertz_normal(overlap, -v_normal, r_i, r_j, m_eff, rigid)
+        else:
+            push, span, k_t, eta_t, stored = self.linear_normal(overlap, -v_normal, r_i, r_j, m_eff, dt)
         force, torque, energy, new_slip = vec3(0.0), vec3(0.0), 0.0, vec3(0.0)
         if span > 0.0:
             v_tangent = relative - v_normal * normal
@@ -193,8 +183,6 @@ class ContactLaw:
             if new_norm > 1e-20:
                 new_slip *= length / new_norm
             new_slip += v_tangent * (span * dt)
-            k_t = TANGENTIAL_STIFFNESS_RATIO * k
-            eta_t = 2.0 * TANGENTIAL_DAMPING_RATIO * ti.sqrt(k_t * TANGENTIAL_STIFFNESS_RATIO * m_eff)
             f_tangent = (k_t * new_slip + eta_t * v_tangent) * span
             cap = m.friction[None] * push
             t_norm = f_tangent.norm()
@@ -203,8 +191,60 @@ class ContactLaw:
                 new_slip = f_tangent / (k_t * span)  # sliding: the spring carries the Coulomb force
             force = -push * normal + f_tangent
             torque = arm_i.cross(f_tangent)
-            energy = 0.5 * k * ti.max(overlap, 0.0) ** 2 + 0.5 * k_t * new_slip.norm_sqr()
+            energy = stored + 0.5 * k_t * new_slip.norm_sqr()
         return force, torque, energy, new_slip
+
+    @ti.func
+    def linear_normal(self, overlap, rate, r_i, r_j, m_eff, dt):
+        """The linear law's (mean compressive force over the substep, N; the fraction of the
+        substep in contact; tangential stiffness N/m and damping N s/m; stored energy J)."""
+        m = self.model
+        k = ti.min(contact_stiffness(m.youngs_modulus[None], effective_radius(r_i, r_j)),
+                   m_eff * m.contact_omega_sqr[None])
+        eta = 2.0 * self.damping_ratio(ti.sqrt(k / m_eff) * dt) * ti.sqrt(k * m_eff)
+        # the overlap taken linear over the substep: the part of it with overlap > 0
+        start, end = dt, dt
+        if overlap > 0.0:
+            start = 0.0
+        elif rate > 0.0:
+            start = ti.min(dt, -overlap / rate)
+        if rate < 0.0 and overlap > 0.0:
+            end = ti.min(dt, overlap / -rate)
+        span = ti.max(end - start, 0.0)
+        # its mean compressive force: the impulse of k delta(s) + eta delta' over it, / dt
+        push = (k * (overlap * span + 0.5 * rate * (end * end - start * start)) + eta * rate * span) / dt
+        push = ti.max(push, 0.0)  # contacts push, never pull: the damper's tail is cut off
+        k_t = TANGENTIAL_STIFFNESS_RATIO * k
+        eta_t = 2.0 * TANGENTIAL_DAMPING_RATIO * ti.sqrt(k_t * TANGENTIAL_STIFFNESS_RATIO * m_eff)
+        return push, span / dt, k_t, eta_t, 0.5 * k * ti.max(overlap, 0.0) ** 2
+
+    @ti.func
+    def hertz_normal(self, overlap, rate, r_i, r_j, m_eff, rigid: ti.template()):
+        """Hertz-Mindlin (no-slip) at the material's stiffness (Johnson, Contact Mechanics,
+        1985, 4.2 and 7.2; the form of Di Renzo & Di Maio 2004): F_n = 4/3 E* sqrt(R* delta)
+        delta, k_t = 8 G* sqrt(R* delta), both damped by 2 sqrt(5/6) beta sqrt(S m*) with S the
+        normal (2 E* sqrt(R* delta)) or tangential stiffness and beta = -ln e / sqrt(ln^2 e +
+        pi^2) (Tsuji, Tanaka & Ishida 1992). E* = E / (1 - nu^2) against a rigid body, half that
+        between two elements; G* likewise from G / (2 - nu). The same five figures as
+        linear_normal; the force is the one at the substep's start."""
+        m = self.model
+        share = 1.0 if ti.static(rigid) else 0.5
+        nu = ti.static(self.model.material.poisson_ratio)
+        e_star = share * m.youngs_modulus[None] / (1.0 - nu * nu)
+        g_star = share * m.youngs_modulus[None] / (2.0 * (1.0 + nu) * (2.0 - nu))
+        r_star = r_i * r_j / (r_i + r_j)
+        push, span, k_t, eta_t, stored = 0.0, 0.0, 0.0, 0.0, 0.0
+        if overlap > 0.0:
+            contact_radius = ti.sqrt(r_star * overlap)
+            s_n, k_t = 2.0 * e_star * contact_radius, 8.0 * g_star * contact_radius
+            log_e = ti.log(m.restitution[None])
+            beta = -log_e / ti.sqrt(log_e * log_e + math.pi * math.pi)
+            damping = 2.0 * ti.sqrt(5.0 / 6.0) * beta
+            push = ti.max(4.0 / 3.0 * e_star * contact_radius * overlap + damping * ti.sqrt(s_n * m_eff) * rate, 0.0)
+            eta_t = damping * ti.sqrt(k_t * m_eff)
+            span = 1.0
+            stored = 8.0 / 15.0 * e_star * contact_radius * overlap * overlap
+        return push, span, k_t, eta_t, stored
 
     @ti.func
     def ground(self, x, v, w, radius, inv_mass, slip, dt):
@@ -215,7 +255,7 @@ class ContactLaw:
             if overlap > -ti.abs(v[1]) * dt:
                 force, torque, energy, new_slip = self.spheres(
                     ti.math.vec3(0.0, -1.0, 0.0), overlap, radius, GROUND_RADIUS, inv_mass, 0.0, v,
-                    ti.math.vec3(0.0), w, ti.math.vec3(0.0), slip, dt)
+                    ti.math.vec3(0.0), w, ti.math.vec3(0.0), slip, dt, True)
         return force, torque, energy, new_slip
 
 

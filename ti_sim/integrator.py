@@ -142,7 +142,7 @@ class Integrator:
         if overlap > -self.projectile_margin(p, dt) and dist > 1e-9:
             force, torque, energy, slip = self.contacts.spheres(
                 delta / dist, overlap, m.radius[i], s.proj_radius[p], 1.0 / m.mass[i], 1.0 / s.proj_mass[p],
-                s.v[i], s.proj_v[p], s.w[i], vec3(0.0), s.proj_slip[i, p], dt)
+                s.v[i], s.proj_v[p], s.w[i], vec3(0.0), s.proj_slip[i, p], dt, True)
         return force, torque, energy, slip
 
     @ti.func
@@ -326,7 +326,7 @@ class Integrator:
                         if not self.bonded_intact(i, j):
                             f, tq, e, slip = self.contacts.spheres(
                                 normal, overlap, ri, m.radius[j], 1.0 / m.mass[i], 1.0 / m.mass[j], s.v[i],
-                                s.v[j], s.w[i], s.w[j], self.stored_slip(i, j, read, old_count), dt)
+                                s.v[j], s.w[i], s.w[j], self.stored_slip(i, j, read, old_count), dt, False)
                             force += f
                             torque += tq
                             energy += 0.5 * e

@@ -159,6 +159,9 @@ class Model:
         if material.density != self.material.density:
             raise ConfigError("set_material keeps the element masses: the density must stay "
                               f"{self.material.density:g} kg/m^3 (got {material.density:g}).")
+        if material.contact_law != self.material.contact_law:
+            raise ConfigError("set_material keeps the compiled contact law: contact_law must stay "
+                              f"{self.material.contact_law!r} (got {material.contact_law!r}); build a new World.")
         consts = self._derive(material)
         for name in ("stiffness", "damping", "limit"):
             getattr(self, name).from_numpy(consts[name])
