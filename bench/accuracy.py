@@ -37,6 +37,12 @@ resolves) and of the density trilinearly resampled onto the reference's cells (t
 coarse grid cannot hold, a point source's cell included); and the divergence residual
 max|div| after / before projection (median over the frames). ms = median DustGrid.step.
 
+Contacts (an isolated sphere on the ground and two spheres, 5 cm, no gravity, each started at
+CONTACT_PHASES gaps so the contact begins at different fractions of a substep): knob
+`contact_dt`, the substep as a multiple of the solver's own (1 = what the app runs), for each
+law; error = the largest |e_measured / e - 1| over CONTACT_RESTITUTIONS and the phases. ms =
+wall time of one contact's substeps.
+
 Rendering (bench/volume.py's measure on its `wall` workload at 640x360 only): knobs
 `hull_samples` (the default step of VolumeConfig.target_step cells is the count marked) and
 `slices`, image RMSE against a hull march with 16x the largest sample count.
@@ -58,8 +64,10 @@ from bench.accuracy_report import plot, print_table, why_defaults
 from bench.report import RESULTS, now, write_results
 from scenes import get_scene
 from ti_sim.build import build_simulation, settle_in_place
-from ti_sim.config import DustConfig
+from ti_sim.config import CONTACT_LAWS, DustConfig, MaterialConfig, SolverConfig
 from ti_sim.dust import DustGrid
+from ti_sim.packing import loose_spheres
+from ti_sim.world import World
 
 SCENE = "wall"
 DT_SAFETY = (1.3, 1.0, 0.5, 0.25)
@@ -86,6 +94,10 @@ a buoyant kick, that grows as 1 / h^3, so that workload changes its physics with
 SOURCE_POINTS = 8
 """Deposit points per axis of the lattice over the source ball."""
 RENDER_RES = (640, 360)
+CONTACT_DT = (0.25, 0.5, 1.0, 1.5, 2.0)
+CONTACT_RESTITUTIONS = (0.1, 0.3, 0.6, 0.9, 1.0)
+CONTACT_PHASES = (0.0003, 0.0011, 0.0019)
+"""Starting gaps, m (the spheres approach at 1 m/s each)."""
 
 
 def _spread(values):
@@ -327,6 +339,49 @@ def render_rows():
     return rows, info
 
 
+# ----------------------------------------------------------------------------- contacts
+def contact_rows():
+    """Restitution error of the contact law against the substep (see the module docstring)."""
+    radius = 0.05
+    cases = {"sphere-ground": ([[0.0, 0.3, 0.0]], SolverConfig(gravity=(0.0, 0.0, 0.0))),
+             "sphere-sphere": ([[0.0, 0.0, 0.0], [0.2, 0.0, 0.0]],
+                               SolverConfig(gravity=(0.0, 0.0, 0.0), ground=False))}
+    rows = []
+    for law in CONTACT_LAWS:
+        for kind, (centres, solver) in cases.items():
+            world = World(loose_spheres(centres, radius), MaterialConfig(contact_law=law, friction=0.0), solver)
+
+            def bounce(gap, dt):
+                world.reset()
+                if kind == "sphere-ground":
+                    world.set_state(x=np.array([[0.0, radius + gap, 0.0]], np.float32),
+                                    v=np.array([[0.0, -1.0, 0.0]], np.float32))
+                else:
+                    world.set_state(x=np.array([[0.0, 0.0, 0.0], [2 * radius + gap, 0.0, 0.0]], np.float32),
+                                    v=np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]], np.float32))
+                t0 = time.perf_counter()
+                world.advance(0.02, dt_max=dt)
+                ms = 1e3 * (time.perf_counter() - t0)
+                v = world.read_state()["v"]
+                return (float(v[0, 1]) if kind == "sphere-ground" else float(v[1, 0] - v[0, 0]) / 2.0), ms
+            bounce(CONTACT_PHASES[0], world.dt_max)  # compiles
+            for multiple in CONTACT_DT:
+                worst, times = 0.0, []
+                for e in CONTACT_RESTITUTIONS:
+                    world.set_parameters(restitution=e, friction=0.0)
+                    for gap in CONTACT_PHASES:
+                        rebound, ms = bounce(gap, multiple * world.dt_max)
+                        worst = max(worst, abs(rebound / e - 1.0))
+                        times.append(ms)
+                rows.append({"knob": "contact_dt", "law": law, "pair": kind, "value": multiple,
+                             "default": multiple == 1.0 and law == "linear", "reference": False,
+                             "dt_s": multiple * world.dt_max, "ms": statistics.median(times), "error": worst,
+                             "error_measure": "largest |e_measured / e - 1| over e in "
+                                              f"{CONTACT_RESTITUTIONS} and {len(CONTACT_PHASES)} entry phases"})
+                note(f"  contacts {law} {kind}: dt x {multiple:g}: restitution off by up to {100 * worst:.2f}%")
+    return rows
+
+
 def run(args=None):
     arch = ensure_taichi()
     started = time.perf_counter()
@@ -343,7 +398,8 @@ def run(args=None):
     sim_rows, sim = timed("simulation", simulation_rows, scene)
     dust_part, dust = timed("dust", dust_rows)
     render_part, render = timed("rendering", render_rows)
-    rows = sim_rows + dust_part + render_part
+    contact_part = timed("contacts", contact_rows)
+    rows = sim_rows + dust_part + render_part + contact_part
     why = why_defaults(rows, sim, dust, render)
     for r in rows:
         if r["default"]:
@@ -355,6 +411,9 @@ def run(args=None):
     write_results("accuracy", out, default=_jsonable)
     plot(rows, sim, dust, f"{RESULTS}/accuracy.png")
     print_table(rows, sim, dust, render)
+    print("\ncontacts: restitution error (largest over e and entry phase) against the substep / the solver's own")
+    for r in contact_part:
+        print(f"  {r['law']:<7}{r['pair']:<15}dt x {r['value']:<5g}{100 * r['error']:7.2f}%  {r['ms']:7.1f} ms")
     print("\nwhy the defaults:")
     for knob, text in why.items():
         print(f"  {knob}: {text}")

@@ -156,7 +156,8 @@ def print_table(rows, sim, dust, render):
 
 def plot(rows, sim, dust, path):
     plt = pyplot()
-    fig, axes = plt.subplots(2, 3, figsize=(17, 10))
+    fig, axes = plt.subplots(2, 4, figsize=(22, 10))
+    axes[-1, -1].axis("off")
     spacing, floor, rerun = sim["spacing_m"], sim["chaos_floor"], dust["reference_rerun"]
     sim_curves = (("elastic position RMS / spacing", lambda r: r["error"] / spacing, None),
                   ("broken-bond curve L1", lambda r: r["errors"]["broken_bonds_l1"], floor["broken_bonds_l1"]),
@@ -169,12 +170,16 @@ def plot(rows, sim, dust, path):
                    ("density L1 on the reference's cells / mass", lambda r: r["density_l1"], rerun["density_l1"]),
                    ("divergence residual", lambda r: r["residual"], None))
     image = (("image RMSE", lambda r: r["error"], None),)
+    # one series per law and pair (a series skips the rows it returns 0 for)
+    contacts = tuple((f"{law} {pair}", lambda r, key=(law, pair): r["error"] if (r["law"], r["pair"]) == key else 0.0,
+                      None) for law in ("linear", "hertz") for pair in ("sphere-ground", "sphere-sphere"))
     panels = (("dt_safety", "simulation: dt_safety (substep)", sim_curves),
               ("stiffness_scale", "simulation: stiffness scale (model change)", sim_curves),
               ("dust_resolution", "dust: grid resolution", dust_curves),
               ("pressure_iterations", "dust: pressure iterations", dust_curves),
               ("hull_samples", "rendering: hull samples per diagonal", image),
-              ("slices", "rendering: slice count", image))
+              ("slices", "rendering: slice count", image),
+              ("contact_dt", "contacts: restitution error vs substep / the solver's own", contacts))
     for ax, (knob, title, curves) in zip(axes.ravel(), panels):
         sweep = sorted((r for r in rows if r["knob"] == knob and not r["reference"]), key=lambda r: r["ms"])
         for k, (label, value, floor_value) in enumerate(curves):
@@ -193,7 +198,8 @@ def plot(rows, sim, dust, path):
         ax.axvline(d["ms"], color="0.5", lw=0.8, ls="--")
         ax.annotate(f"default {d['value']:g}", (d["ms"], 1.0), xycoords=("data", "axes fraction"), fontsize=8,
                     xytext=(3, -12), textcoords="offset points")
-        ax.set(title=title, xlabel="ms per frame" if knob not in ("hull_samples", "slices") else "ms per render",
+        xlabel = {"hull_samples": "ms per render", "slices": "ms per render", "contact_dt": "ms per contact"}
+        ax.set(title=title, xlabel=xlabel.get(knob, "ms per frame"),
                ylabel="error against the reference")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=6.5, loc="best", framealpha=0.6)
