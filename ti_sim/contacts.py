@@ -125,6 +125,50 @@ def damping_row(restitution: float) -> np.ndarray:
     return np.array([np.interp(x, log_e, zeta[:, k]) for k in range(zeta.shape[1])], np.float32)
 
 
+def _hertz_rebound(gamma, dt=2e-3):
+    """Rebound speed of the clamped damped Hertz oscillator x'' = -max(x^1.5 + gamma x^0.25 x',
+    0) met at x' = 1 (every Hertz impact scales to it, so e depends on gamma alone), RK4, for
+    a numpy array of gamma."""
+    def pull(x, v):
+        xp = np.maximum(x, 0.0)
+        return -np.maximum(xp ** 1.5 + gamma * xp ** 0.25 * v, 0.0) * (x > 0.0)
+    x, v = np.full(gamma.shape, 1e-9), np.ones_like(gamma)
+    done, out = np.zeros(gamma.shape, bool), np.zeros_like(gamma)
+    for _ in range(100000):
+        a1, x1 = pull(x, v), v
+        a2, x2 = pull(x + 0.5 * dt * x1, v + 0.5 * dt * a1), v + 0.5 * dt * a1
+        a3, x3 = pull(x + 0.5 * dt * x2, v + 0.5 * dt * a2), v + 0.5 * dt * a2
+        a4, x4 = pull(x + dt * x3, v + dt * a3), v + dt * a3
+        x = np.where(done, x, x + dt / 6.0 * (x1 + 2 * x2 + 2 * x3 + x4))
+        v = np.where(done, v, v + dt / 6.0 * (a1 + 2 * a2 + 2 * a3 + a4))
+        finished = (x <= 0.0) & ~done
+        out = np.where(finished, -v, out)
+        done |= finished
+        if done.all():
+            break
+    return out
+
+
+HERTZ_DAMPING = 2.0 * math.sqrt(5.0 / 6.0)
+"""The damper of hertz_normal is HERTZ_DAMPING beta sqrt(S m*) (Tsuji's form, as EDEM has it)."""
+
+
+@functools.lru_cache(maxsize=None)
+def _hertz_table():
+    beta = np.linspace(0.0, 8.0, 161)
+    # c delta^(1/4) delta' with c = HERTZ_DAMPING beta sqrt(2 E* sqrt(R*) m*) is gamma sqrt(m* K),
+    # K = 4/3 E* sqrt(R*), in the scaled oscillator: gamma = HERTZ_DAMPING beta sqrt(1.5)
+    return beta, _hertz_rebound(HERTZ_DAMPING * math.sqrt(1.5) * beta)
+
+
+def hertz_beta(restitution: float) -> float:
+    """beta of hertz_normal's damper that gives `restitution`, by the clamped law's own rebound
+    (Tsuji's beta = -ln e / sqrt(ln^2 e + pi^2) holds only for a linear spring: with it a Hertz
+    contact meant for e = 0.1 rebounds at 0.25). Below the table's least e (0.02), its end."""
+    beta, rebound = _hertz_table()
+    return float(np.interp(-restitution, -rebound, beta))
+
+
 @ti.func
 def contact_stiffness(youngs_modulus, r_eff):
     """Normal contact stiffness of the material, N/m, for an effective radius r_eff in m."""
@@ -223,8 +267,8 @@ class ContactLaw:
         """Hertz-Mindlin (no-slip) at the material's stiffness (Johnson, Contact Mechanics,
         1985, 4.2 and 7.2; the form of Di Renzo & Di Maio 2004): F_n = 4/3 E* sqrt(R* delta)
         delta, k_t = 8 G* sqrt(R* delta), both damped by 2 sqrt(5/6) beta sqrt(S m*) with S the
-        normal (2 E* sqrt(R* delta)) or tangential stiffness and beta = -ln e / sqrt(ln^2 e +
-        pi^2) (Tsuji, Tanaka & Ishida 1992). E* = E / (1 - nu^2) against a rigid body, half that
+        normal (2 E* sqrt(R* delta)) or tangential stiffness (Tsuji, Tanaka & Ishida 1992), beta
+        calibrated on the clamped law for the restitution (hertz_beta). E* = E / (1 - nu^2) against a rigid body, half that
         between two elements; G* likewise from G / (2 - nu). The same five figures as
         linear_normal; the force is the one at the substep's start."""
         m = self.model
@@ -237,9 +281,7 @@ class ContactLaw:
         if overlap > 0.0:
             contact_radius = ti.sqrt(r_star * overlap)
             s_n, k_t = 2.0 * e_star * contact_radius, 8.0 * g_star * contact_radius
-            log_e = ti.log(m.restitution[None])
-            beta = -log_e / ti.sqrt(log_e * log_e + math.pi * math.pi)
-            damping = 2.0 * ti.sqrt(5.0 / 6.0) * beta
+            damping = HERTZ_DAMPING * m.hertz_beta[None]
             push = ti.max(4.0 / 3.0 * e_star * contact_radius * overlap + damping * ti.sqrt(s_n * m_eff) * rate, 0.0)
             eta_t = damping * ti.sqrt(k_t * m_eff)
             span = 1.0

@@ -91,6 +91,7 @@ class Model:
         self.restitution = ti.field(f32, ())
         self.contact_zeta_row = ti.field(f32, contacts.TABLE_H)  # zeta over omega dt for this e
         self.contact_omega_sqr = ti.field(f32, ())  # contacts are softened to omega <= this^0.5
+        self.hertz_beta = ti.field(f32, ())  # the Hertz law's damping for this restitution
         self.friction = ti.field(f32, ())
         self.global_damping = ti.field(f32, ())
         self.sleep_speed = ti.field(f32, ())
@@ -183,7 +184,10 @@ class Model:
         self.youngs_modulus[None] = e_young
         self.restitution[None] = e
         if e != self._tabulated_restitution:
-            self.contact_zeta_row.from_numpy(contacts.damping_row(e))
+            if self.material.contact_law == "hertz":
+                self.hertz_beta[None] = contacts.hertz_beta(e)
+            else:
+                self.contact_zeta_row.from_numpy(contacts.damping_row(e))
             self._tabulated_restitution = e
         self.friction[None] = friction if friction is not None else m.friction
         self.damping_rate = global_damping if global_damping is not None else s.global_damping
