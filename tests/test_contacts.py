@@ -6,7 +6,7 @@ sphere on a rigid plane with Coulomb friction (rigid-body solution, e.g. Brach, 
 Impact Dynamics, 1991, ch. 4; Wu, Thornton & Li, Powder Technology 2009): with
 tan(theta) >= 3.5 mu (1 + e) the contact slides throughout, v_t'/v_t = 1 - mu (1 + e) /
 tan(theta) and omega R = 2.5 mu (1 + e) v_n; below it the contact point stops slipping and
-v_t' = 5/7 v_t. Chung & Ooi (Granular Matter 13:643, 2011), Test 4 (alumina, e = 0.98, mu =
+v_t' = 5/7 v_t (a compliant contact's slip rebounds a little: see the rolling-branch test). Chung & Ooi (Granular Matter 13:643, 2011), Test 4 (alumina, e = 0.98, mu =
 0.092): v_t'/v_t rises from about 0.6 at small angles to 1 at grazing incidence, and the
 spin peaks at the transition.
 """
@@ -126,13 +126,19 @@ def test_oblique_impact_slides_as_the_rigid_body_solution(cpu, friction, restitu
 
 
 def test_oblique_impact_sticks_below_the_onset_and_follows_chung_ooi(cpu):
-    """Rolling branch at e = 0.5, mu = 0.5: 5/7 (the tangential spring's compliance costs the
-    contact point a little more slip); and the Chung & Ooi Test 4 trend at e = 0.98."""
+    """Rolling branch at e = 0.5, mu = 0.5, small angles: the contact sticks throughout, and its
+    slip, a critically damped oscillator of the normal period (k_t = 2/7 k_n on the tangential
+    mass 2/7 m), ends reversed by (1 - w T) e^(-w T) with w T = pi / sqrt(1 - zeta^2) the
+    contact's duration: v_t'/v_t = 1 - 2/7 (1 - (1 - w T) e^(-w T)) = 0.689, 3.6% under the
+    rigid body's 5/7, which has no compliance. Then the Chung & Ooi Test 4 trend at e = 0.98."""
     world = World(spheres([[0.0, 0.3, 0.0]], RADIUS), MaterialConfig(friction=0.5, restitution=0.5), NO_GRAVITY)
+    zeta = -math.log(0.5) / math.sqrt(math.pi ** 2 + math.log(0.5) ** 2)
+    duration = math.pi / math.sqrt(1.0 - zeta ** 2)
+    compliant = 1.0 - 2.0 / 7.0 * (1.0 - (1.0 - duration) * math.exp(-duration))
     for degrees in (3.0, 8.0):
         ratio, _, _ = oblique(world, degrees)
-        print(f"mu 0.5, e 0.5, {degrees} deg: v_t'/v_t {ratio:.4f} (rigid {5 / 7:.4f})")
-        assert ratio == pytest.approx(5.0 / 7.0, rel=0.025)
+        print(f"mu 0.5, e 0.5, {degrees} deg: v_t'/v_t {ratio:.4f} (compliant {compliant:.4f}, rigid {5 / 7:.4f})")
+        assert ratio == pytest.approx(compliant, rel=0.01)
     world.set_parameters(friction=0.092, restitution=0.98)
     angles = (5.0, 15.0, 25.0, 35.0, 45.0, 60.0, 75.0, 85.0)
     runs = [oblique(world, a) for a in angles]

@@ -21,10 +21,11 @@ the table is calibrated for the clamped law.
 Tangential (Cundall & Strack 1979): a linear spring of stiffness TANGENTIAL_STIFFNESS_RATIO k
 on the accumulated slip of the contact points, kept in the tangent plane, with a dashpot at
 TANGENTIAL_DAMPING_RATIO of the critical damping of a solid sphere's tangential mass (2/7 of
-m_eff); when |F_t| exceeds mu max(F_n, 0) the contact slides at the Coulomb limit and the
-spring is reset to carry it. With 2/7 the tangential period equals the normal one, and with
-critical damping a stuck contact ends rolling, as the rigid-body solution has it (Maw, Barber
-& Fawcett 1976; Thornton, Cummins & Cleary 2011).
+m_eff); when |F_t| exceeds mu F_n the contact slides at the Coulomb limit and the spring is
+reset to carry it. With 2/7 the tangential period equals the normal one; critically damped, a
+stuck contact ends with its slip reversed by (1 - omega T) e^(-omega T) (omega T = pi /
+sqrt(1 - zeta^2), the contact's duration), 9% at e = 0.5, so v_t' falls 3.6% under the rigid
+body's 5/7 (the compliance Maw, Barber & Fawcett 1976 and Chung & Ooi 2011 describe).
 """
 import functools
 import math
@@ -51,8 +52,11 @@ H_MAX = math.pi / CONTACT_SUBSTEPS
 TANGENTIAL_STIFFNESS_RATIO = 2.0 / 7.0
 """k_t / k_n: the tangential mode of a solid sphere (mass 2/7 m) then has the normal period."""
 
-TANGENTIAL_DAMPING_RATIO = 1.5
-"""Tangential dashpot as a fraction of critical (on 2/7 m_eff): a stuck contact ends rolling."""
+TANGENTIAL_DAMPING_RATIO = 1.0
+"""Tangential dashpot as a fraction of critical (on 2/7 m_eff): the fastest a stuck contact's
+slip dies without ringing. More (1.5) brought 5/7 closer in the rolling branch, but summed
+over an element's several contacts it made the slip chatter at the solver's step (the wall's
+impact then strayed 3e-4 m from a run at dt/8, against 9e-5 at critical)."""
 
 TABLE_H = 32      # h samples over [0, 2 H_MAX] (a substep up to twice dt_max stays tabulated)
 _TABLE_E = 32      # restitution samples, uniform in ln e over [E_MIN, 1]
