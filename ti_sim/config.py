@@ -66,7 +66,7 @@ class MaterialConfig:
     compression raises the shear, twist and bending limits (bonds.failure_ratios). Brittle
     solids (concrete, rock, glass) are 8-15 times stronger in compression than in tension.
     The default limits are calibrated on a 3,000-element sphere (bench fracture): it rebounds
-    below 2 m/s, and at 3 m/s breaks into n(m) ~ m^-2.0 with 8% of the mass in single
+    below 2 m/s, and at 2.5-3 m/s breaks into n(m) ~ m^-2.0 with 2-7% of the mass in single
     elements."""
     bond_damping_ratio: float = 0.05
     """Viscous damping of each bond as a fraction of its critical damping (0 = elastic)."""
