@@ -26,6 +26,9 @@ reset to carry it. With 2/7 the tangential period equals the normal one; critica
 stuck contact ends with its slip reversed by (1 - omega T) e^(-omega T) (omega T = pi /
 sqrt(1 - zeta^2), the contact's duration), 9% at e = 0.5, so v_t' falls 3.6% under the rigid
 body's 5/7 (the compliance Maw, Barber & Fawcett 1976 and Chung & Ooi 2011 describe).
+
+`material.contact_law = "hertz"` replaces the normal law by Hertz-Mindlin (hertz_normal), at
+the material's own stiffness; the tangential spring then takes Mindlin's stiffness.
 """
 import functools
 import math
@@ -33,6 +36,8 @@ import os
 
 import numpy as np
 import taichi as ti
+
+vec3 = ti.math.vec3
 
 CONTACT_STIFFNESS_FACTOR = 0.5 * math.pi
 """k_cn = factor * E * r_eff: a bar of the sphere's cross-section pi r^2 over its diameter,
@@ -304,5 +309,3 @@ class ContactLaw:
                     ti.math.vec3(0.0), w, ti.math.vec3(0.0), slip, dt, True)
         return force, torque, energy, new_slip
 
-
-vec3 = ti.math.vec3
