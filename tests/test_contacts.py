@@ -21,6 +21,7 @@ from ti_sim.world import World
 from .bodies import spheres
 
 RADIUS = 0.05
+RADIUS_HERTZ = 0.01
 NO_GRAVITY = SolverConfig(gravity=(0.0, 0.0, 0.0))
 FREE_SPACE = SolverConfig(gravity=(0.0, 0.0, 0.0), ground=False)
 RESTITUTIONS = (0.1, 0.2, 0.4, 0.6, 0.8, 1.0)
@@ -152,9 +153,9 @@ def test_oblique_impact_sticks_below_the_onset_and_follows_chung_ooi(cpu):
     assert abs(peak - onset) <= 12.0, f"spin peaks at {peak} deg, the transition is at {onset:.0f} deg"
 
 
-def hertz_impact(world, partner_speed):
+def hertz_impact(world):
     """Step one substep at a time through an elastic impact: (peak force N, largest overlap m,
-    duration s) of element 0 (against element 1 moving at partner_speed, or the ground)."""
+    duration s, substep s) of element 0 against element 1, or the ground when it is alone."""
     dt = world.dt_max
     st = world.read_state()
     mass = float(world.model.mass.to_numpy()[0])
@@ -176,8 +177,6 @@ def hertz_impact(world, partner_speed):
             return peak_force, peak_overlap, steps * dt, dt
     raise AssertionError("the contact did not end")
 
-
-RADIUS_HERTZ = 0.01
 
 
 @pytest.mark.parametrize("case", ["sphere-plane", "sphere-sphere"])
@@ -203,7 +202,7 @@ def test_hertz_impact_matches_the_closed_form(cpu, case):
     delta = (15 * m_star * approach ** 2 / (16 * e_star * math.sqrt(r_star))) ** 0.4
     force = 4.0 / 3.0 * e_star * math.sqrt(r_star) * delta ** 1.5
     duration = 2.943 * delta / approach
-    f, d, t, dt = hertz_impact(world, 0.5)
+    f, d, t, dt = hertz_impact(world)
     print(f"{case}: F {f:.4g} N (Hertz {force:.4g}), delta {d:.4g} m ({delta:.4g}), t_c {t:.4g} s "
           f"({duration:.4g}), {duration / dt:.0f} substeps")
     assert f == pytest.approx(force, rel=0.05)
