@@ -95,7 +95,7 @@ class Model:
         self.friction = ti.field(f32, ())
         self.global_damping = ti.field(f32, ())
         self.sleep_speed = ti.field(f32, ())
-        self.friction_slope = ti.field(f32, ())     # tan(phi) of the bonds' Mohr-Coulomb envelope
+        self.friction_slope = ti.field(f32, ())  # tan(phi) of the bonds' Mohr-Coulomb envelope
         self.breakable = ti.field(ti.i32, ())  # 0 while settling: bonds hold at any strain
 
     def _upload(self, packing, mass, inertia, kin, consts):
