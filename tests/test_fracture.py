@@ -9,7 +9,7 @@ between about 1.6 and 2.5: 2 - 1/D = 1.67 (Astrom, Linna, Timonen, Moller & Odde
 """
 import math
 
-from bench.fracture import drop, sphere_world, tau_fit
+from bench.fracture_cases import drop, sphere_world, tau_fit
 
 
 def test_tau_fit_recovers_a_known_exponent():
