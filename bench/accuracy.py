@@ -37,8 +37,8 @@ resolves) and of the density trilinearly resampled onto the reference's cells (t
 coarse grid cannot hold, a point source's cell included); and the divergence residual
 max|div| after / before projection (median over the frames). ms = median DustGrid.step.
 
-Contacts (an isolated sphere on the ground and two spheres, 5 cm, no gravity, each started at
-CONTACT_PHASES gaps so the contact begins at different fractions of a substep): knob
+Contacts (accuracy_cases.bounce: an isolated sphere on the ground and two spheres, 5 cm, no
+gravity, each started at CONTACT_PHASES gaps so the contact begins at different fractions of a substep): knob
 `contact_dt`, the substep as a multiple of the solver's own (1 = what the app runs), for each
 law; error = the largest |e_measured / e - 1| over CONTACT_RESTITUTIONS and the phases. ms =
 wall time of one contact's substeps.
@@ -57,17 +57,16 @@ import taichi as ti
 from bench import dust as dust_bench
 from bench import ensure_taichi, machine_name, note
 from bench import volume as volume_bench
-from bench.accuracy_cases import (BALL_GAP, FRACTURE_MEASURES, FRAME_DT, ball_at_contact, density_l1,
+from bench.accuracy_cases import (BALL_GAP, FRACTURE_MEASURES, FRAME_DT, ball_at_contact, bounce, bounce_world,
+                                  density_l1,
                                   elastic_errors, fracture_errors, mass_l1, observed, position_rms,
                                   relative_error, run_frames, stiffness_scaled, unbreakable)
 from bench.accuracy_report import plot, print_table, why_defaults
 from bench.report import RESULTS, now, write_results
 from scenes import get_scene
 from ti_sim.build import build_simulation, settle_in_place
-from ti_sim.config import CONTACT_LAWS, DustConfig, MaterialConfig, SolverConfig
+from ti_sim.config import CONTACT_LAWS, DustConfig, MaterialConfig
 from ti_sim.dust import DustGrid
-from ti_sim.packing import loose_spheres
-from ti_sim.world import World
 
 SCENE = "wall"
 DT_SAFETY = (1.3, 1.0, 0.5, 0.25)
@@ -97,7 +96,7 @@ RENDER_RES = (640, 360)
 CONTACT_DT = (0.25, 0.5, 1.0, 1.5, 2.0)
 CONTACT_RESTITUTIONS = (0.1, 0.3, 0.6, 0.9, 1.0)
 CONTACT_PHASES = (0.0003, 0.0011, 0.0019)
-"""Starting gaps, m (the spheres approach at 1 m/s each)."""
+"""Starting gaps, m."""
 
 
 def _spread(values):
@@ -342,35 +341,22 @@ def render_rows():
 # ----------------------------------------------------------------------------- contacts
 def contact_rows():
     """Restitution error of the contact law against the substep (see the module docstring)."""
-    radius = 0.05
-    cases = {"sphere-ground": ([[0.0, 0.3, 0.0]], SolverConfig(gravity=(0.0, 0.0, 0.0))),
-             "sphere-sphere": ([[0.0, 0.0, 0.0], [0.2, 0.0, 0.0]],
-                               SolverConfig(gravity=(0.0, 0.0, 0.0), ground=False))}
     rows = []
     for law in CONTACT_LAWS:
-        for kind, (centres, solver) in cases.items():
-            world = World(loose_spheres(centres, radius), MaterialConfig(contact_law=law, friction=0.0), solver)
+        for kind in ("sphere-ground", "sphere-sphere"):
+            world = bounce_world(kind, MaterialConfig(contact_law=law, friction=0.0))
 
-            def bounce(gap, dt):
-                world.reset()
-                if kind == "sphere-ground":
-                    world.set_state(x=np.array([[0.0, radius + gap, 0.0]], np.float32),
-                                    v=np.array([[0.0, -1.0, 0.0]], np.float32))
-                else:
-                    world.set_state(x=np.array([[0.0, 0.0, 0.0], [2 * radius + gap, 0.0, 0.0]], np.float32),
-                                    v=np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]], np.float32))
+            def timed_bounce(gap, dt):
                 t0 = time.perf_counter()
-                world.advance(0.02, dt_max=dt)
-                ms = 1e3 * (time.perf_counter() - t0)
-                v = world.read_state()["v"]
-                return (float(v[0, 1]) if kind == "sphere-ground" else float(v[1, 0] - v[0, 0]) / 2.0), ms
-            bounce(CONTACT_PHASES[0], world.dt_max)  # compiles
+                rebound = bounce(world, gap, 0.02, dt)
+                return rebound, 1e3 * (time.perf_counter() - t0)
+            timed_bounce(CONTACT_PHASES[0], world.dt_max)  # compiles
             for multiple in CONTACT_DT:
                 worst, times = 0.0, []
                 for e in CONTACT_RESTITUTIONS:
                     world.set_parameters(restitution=e, friction=0.0)
                     for gap in CONTACT_PHASES:
-                        rebound, ms = bounce(gap, multiple * world.dt_max)
+                        rebound, ms = timed_bounce(gap, multiple * world.dt_max)
                         worst = max(worst, abs(rebound / e - 1.0))
                         times.append(ms)
                 rows.append({"knob": "contact_dt", "law": law, "pair": kind, "value": multiple,

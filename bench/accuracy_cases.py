@@ -1,7 +1,8 @@
 """The measures and knobs of `bench accuracy` (bench/accuracy.py says what it sweeps), shared
 with tests/test_bench_accuracy.py: the error measures (positions, curves, fragment sizes, dust
 fields), the knobs applied to a built World (unbreakable bonds, scaled stiffness), the ball
-placed just before contact, and the frame runner (Simulation.step_frame).
+placed just before contact, the frame runner (Simulation.step_frame), and the isolated
+contact bounce (shared with tests/test_contacts.py).
 """
 import contextlib
 import dataclasses
@@ -10,13 +11,18 @@ import numpy as np
 from scipy.ndimage import map_coordinates
 from scipy.stats import wasserstein_distance
 
+from ti_sim.config import MaterialConfig, SolverConfig
 from ti_sim.control import fragments, weighted_median_size
+from ti_sim.packing import loose_spheres
+from ti_sim.world import World
 
 FRAME_DT = 1.0 / 30.0
 BALL_GAP = 0.005
 """m between the ball and the nearest element when a run starts."""
 UNBREAKABLE = 1e6
 """Factor on the bond limits and crush thresholds of the runs with unbreakable bonds."""
+BOUNCE_RADIUS = 0.05
+"""m, the spheres of the contact bounces."""
 
 
 # ----------------------------------------------------------------------------- measures
@@ -244,3 +250,30 @@ def run_frames(sim, frames: int, ball=None, positions: bool = False, outcome: bo
             centre_of_mass=(state["x"] * mass[:, None]).sum(0) / mass.sum(),
             elements_crushed=stats.elements_crushed)
     return out
+
+
+# ----------------------------------------------------------------------------- contact bounces
+def bounce_world(pair: str, material=None) -> World:
+    """An isolated contact without gravity: "sphere-ground" (one sphere over the ground) or
+    "sphere-sphere" (two spheres, no ground), of BOUNCE_RADIUS."""
+    material = material or MaterialConfig()
+    if pair == "sphere-ground":
+        return World(loose_spheres([[0.0, 0.3, 0.0]], BOUNCE_RADIUS), material, SolverConfig(gravity=(0.0, 0.0, 0.0)))
+    return World(loose_spheres([[0.0, 0.0, 0.0], [0.2, 0.0, 0.0]], BOUNCE_RADIUS), material,
+                 SolverConfig(gravity=(0.0, 0.0, 0.0), ground=False))
+
+
+def bounce(world, gap: float, duration: float = 0.05, dt_max=None) -> float:
+    """Reset a bounce_world, start its contact `gap` m apart at 1 m/s approach (the ground) or
+    1 m/s each (two spheres), advance `duration` s in substeps of at most dt_max (default: the
+    solver's own); the rebound speed over the approach speed."""
+    world.reset()
+    r = BOUNCE_RADIUS
+    if world.n_elements == 1:
+        world.set_state(x=np.array([[0.0, r + gap, 0.0]], np.float32), v=np.array([[0.0, -1.0, 0.0]], np.float32))
+    else:
+        world.set_state(x=np.array([[0.0, 0.0, 0.0], [2 * r + gap, 0.0, 0.0]], np.float32),
+                        v=np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]], np.float32))
+    world.advance(duration, dt_max=dt_max)
+    v = world.read_state()["v"]
+    return float(v[0, 1]) if world.n_elements == 1 else float(v[1, 0] - v[0, 0]) / 2.0

@@ -15,18 +15,20 @@ import math
 import numpy as np
 import pytest
 
+from bench.accuracy_cases import BOUNCE_RADIUS, bounce, bounce_world
 from ti_sim.config import MaterialConfig, Projectile, SolverConfig
 from ti_sim.world import World
 
 from .bodies import spheres
 
-RADIUS = 0.05
+RADIUS = BOUNCE_RADIUS
 RADIUS_HERTZ = 0.01
 NO_GRAVITY = SolverConfig(gravity=(0.0, 0.0, 0.0))
 FREE_SPACE = SolverConfig(gravity=(0.0, 0.0, 0.0), ground=False)
 RESTITUTIONS = (0.1, 0.2, 0.4, 0.6, 0.8, 1.0)
 GAPS = (0.0003, 0.0011, 0.0019)
-"""Starting gaps, m: the contact begins at a different fraction of a substep for each."""
+"""Starting gaps, m: the contact begins at a different fraction of a substep for each (the
+same as bench accuracy's CONTACT_PHASES)."""
 
 
 def rebounds(world, start, restitutions=RESTITUTIONS):
@@ -48,25 +50,13 @@ def assert_restitution(measured, tolerance):
 
 
 def test_sphere_on_ground_rebounds_at_e_at_the_default_step(arch):
-    world = World(spheres([[0.0, 0.3, 0.0]], RADIUS), MaterialConfig(), NO_GRAVITY)
-
-    def start(w, gap):
-        w.set_state(x=np.array([[0.0, RADIUS + gap, 0.0]], np.float32), v=np.array([[0.0, -1.0, 0.0]], np.float32))
-        w.advance(0.05)  # at the solver's own step
-        return float(w.read_state()["v"][0, 1])
-    assert_restitution(rebounds(world, start), 0.03)
+    world = bounce_world("sphere-ground")
+    assert_restitution(rebounds(world, bounce), 0.03)  # at the solver's own step
 
 
 def test_two_spheres_rebound_at_e_at_the_default_step(cpu):
-    world = World(spheres([[0.0, 0.0, 0.0], [0.2, 0.0, 0.0]], RADIUS), MaterialConfig(), FREE_SPACE)
-
-    def start(w, gap):
-        w.set_state(x=np.array([[0.0, 0.0, 0.0], [2 * RADIUS + gap, 0.0, 0.0]], np.float32),
-                    v=np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]], np.float32))
-        w.advance(0.05)
-        v = w.read_state()["v"]
-        return float(v[1, 0] - v[0, 0]) / 2.0
-    assert_restitution(rebounds(world, start), 0.03)
+    world = bounce_world("sphere-sphere")
+    assert_restitution(rebounds(world, bounce), 0.03)
 
 
 def test_projectile_rebounds_from_an_element_at_e_at_the_default_step(cpu):
@@ -84,15 +74,9 @@ def test_projectile_rebounds_from_an_element_at_e_at_the_default_step(cpu):
 
 def test_restitution_at_an_eighth_of_the_step(cpu):
     """The small-step limit: the same law, resolved finer."""
-    world = World(spheres([[0.0, 0.0, 0.0], [0.2, 0.0, 0.0]], RADIUS), MaterialConfig(), FREE_SPACE)
-
-    def start(w, gap):
-        w.set_state(x=np.array([[0.0, 0.0, 0.0], [2 * RADIUS + gap, 0.0, 0.0]], np.float32),
-                    v=np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]], np.float32))
-        w.advance(0.02, dt_max=w.dt_max / 8.0)
-        v = w.read_state()["v"]
-        return float(v[1, 0] - v[0, 0]) / 2.0
-    assert_restitution(rebounds(world, start, (0.3, 0.9)), 0.01)
+    world = bounce_world("sphere-sphere")
+    measured = rebounds(world, lambda w, gap: bounce(w, gap, 0.02, w.dt_max / 8.0), (0.3, 0.9))
+    assert_restitution(measured, 0.01)
 
 
 def oblique(world, degrees, speed=1.0):

@@ -164,10 +164,16 @@ HERTZ_DAMPING = 2.0 * math.sqrt(5.0 / 6.0)
 
 @functools.lru_cache(maxsize=None)
 def _hertz_table():
-    beta = np.linspace(0.0, 8.0, 161)
-    # c delta^(1/4) delta' with c = HERTZ_DAMPING beta sqrt(2 E* sqrt(R*) m*) is gamma sqrt(m* K),
-    # K = 4/3 E* sqrt(R*), in the scaled oscillator: gamma = HERTZ_DAMPING beta sqrt(1.5)
-    return beta, _hertz_rebound(HERTZ_DAMPING * math.sqrt(1.5) * beta)
+    """(beta samples, rebound at each), computed once (seconds) and kept in the cache folder."""
+    from .cache import CACHE_DIR, cached
+
+    def build():
+        beta = np.linspace(0.0, 8.0, 161)
+        # c delta^(1/4) delta' with c = HERTZ_DAMPING beta sqrt(2 E* sqrt(R*) m*) is gamma
+        # sqrt(m* K), K = 4/3 E* sqrt(R*), in the scaled oscillator: gamma = HERTZ_DAMPING beta sqrt(1.5)
+        return {"beta": beta, "rebound": _hertz_rebound(HERTZ_DAMPING * math.sqrt(1.5) * beta)}
+    table = cached(os.path.join(CACHE_DIR, "contacts"), ("hertz damping table", 1, 161, 8.0), build)
+    return table["beta"], table["rebound"]
 
 
 def hertz_beta(restitution: float) -> float:
@@ -176,6 +182,13 @@ def hertz_beta(restitution: float) -> float:
     contact meant for e = 0.1 rebounds at 0.25). Below the table's least e (0.02), its end."""
     beta, rebound = _hertz_table()
     return float(np.interp(-restitution, -rebound, beta))
+
+
+@ti.func
+def may_touch(overlap, closing, dt):
+    """Whether a pair overlapping by `overlap` m and closing at `closing` m/s along the normal
+    touches within the substep: the pairs ContactLaw.spheres is worth calling for."""
+    return overlap + ti.max(closing, 0.0) * dt > 0.0
 
 
 @ti.func
@@ -303,7 +316,7 @@ class ContactLaw:
         force, torque, energy, new_slip = vec3(0.0), vec3(0.0), 0.0, vec3(0.0)
         if ti.static(self.model.solver.ground):
             overlap = radius - x[1]
-            if overlap > -ti.abs(v[1]) * dt:
+            if may_touch(overlap, -v[1], dt):
                 force, torque, energy, new_slip = self.spheres(
                     ti.math.vec3(0.0, -1.0, 0.0), overlap, radius, GROUND_RADIUS, inv_mass, 0.0, v,
                     ti.math.vec3(0.0), w, ti.math.vec3(0.0), slip, dt, True)

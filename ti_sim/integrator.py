@@ -9,9 +9,9 @@ any thread count. Stages a scene does not need (sleeping, crushing, dust) compil
 import taichi as ti
 
 from . import bonds as bondlib
+from . import contacts as contactlib
 from . import crushing
 from . import debris as debrislib
-from .contacts import ContactLaw
 from .rigid import quat_from_rotvec, quat_mul, vec3
 
 MAX_PIECES_PER_ELEMENT = 4096
@@ -35,7 +35,7 @@ class Integrator:
 
     def __init__(self, model, state, grid, guards, crush=None, debris=None, dust=None, seed=0):
         self.model, self.state, self.grid, self.guards = model, state, grid, guards
-        self.contacts = ContactLaw(model)
+        self.contacts = contactlib.ContactLaw(model)
         self.crush, self.debris, self.dust, self.seed = crush, debris, dust, seed
         self.crushing, self.has_dust = crush is not None, dust is not None  # ti.static flags
         self.sleeping = hasattr(state, "asleep")
@@ -317,12 +317,12 @@ class Integrator:
                 delta = self.position(j) - xi
                 dist = delta.norm()
                 overlap = ri + m.radius[j] - dist
-                # touching, or closing enough to touch within the substep (the normal rate is
-                # the centres': spin moves the contact points across the normal only);
-                # nested tests: Taichi's `and` evaluates every operand, and the bond scan is dear
+                # the closing speed is the centres': spin moves the contact points across the
+                # normal only; nested tests: Taichi's `and` evaluates every operand, and the
+                # bond scan is dear
                 if dist > 1e-9 and s.alive[j]:
                     normal = delta / dist
-                    if overlap > 0.0 or overlap + (s.v[i] - s.v[j]).dot(normal) * dt > 0.0:
+                    if contactlib.may_touch(overlap, (s.v[i] - s.v[j]).dot(normal), dt):
                         if not self.bonded_intact(i, j):
                             f, tq, e, slip = self.contacts.spheres(
                                 normal, overlap, ri, m.radius[j], 1.0 / m.mass[i], 1.0 / m.mass[j], s.v[i],
