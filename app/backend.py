@@ -4,6 +4,12 @@ import sys
 
 ARCHS = ("cpu", "vulkan", "cuda", "gpu")
 
+COMPILE_OPTIONS = dict(offline_cache=True, cfg_optimization=False)
+"""How every process compiles its kernels. Kernels go to Taichi's offline cache, and its
+control-flow-graph optimisation pass is skipped: the wall's first frame compiles in 37 s
+instead of 62 s cold, and its substeps run no slower (interleaved frame timings within the
+machine's noise)."""
+
 
 class BackendError(Exception):
     """The requested backend is absent; the message is one sentence."""
@@ -20,7 +26,7 @@ def init_taichi(arch: str = "cpu", seed: int = 0, keep_running: bool = False, **
     if keep_running and impl.get_runtime().prog is not None:
         name = running_arch()
         return name if name in ARCHS else "cpu"
-    options = dict(random_seed=seed, offline_cache=True, **extra)
+    options = dict(COMPILE_OPTIONS, random_seed=seed, **extra)
     if "TI_LOG_LEVEL" not in os.environ and "log_level" not in options:  # else the environment sets it
         options["log_level"] = ti.ERROR
     candidates = {"cpu": ["cpu"], "vulkan": ["vulkan"], "cuda": ["cuda"], "gpu": ["cuda", "vulkan"]}

@@ -27,7 +27,8 @@ def main(argv):
     scene_name, width, height, arch, warmup_s, frames, _, out = argv
     width, height, frames, warmup_s = int(width), int(height), int(frames), float(warmup_s)
     import taichi as ti
-    ti.init(arch=getattr(ti, arch), log_level=ti.ERROR, offline_cache=True, random_seed=0)
+    from app.backend import init_taichi
+    init_taichi(arch, log_level=ti.ERROR)
     from scenes import get_scene
     try:
         from app.window import WindowApp

@@ -10,6 +10,8 @@ import sys
 import pytest
 import taichi as ti
 
+from app.backend import init_taichi
+
 
 @functools.lru_cache(maxsize=None)
 def vulkan_available() -> bool:
@@ -32,8 +34,7 @@ def arch(request):
     name = request.param
     if name == "vulkan" and not vulkan_available():
         pytest.skip("no Vulkan driver on this machine")
-    ti.init(arch=getattr(ti, name), enable_fallback=False, random_seed=0,
-            offline_cache=True, log_level=ti.WARN)
+    init_taichi(name, log_level=ti.WARN)
     yield name
     ti.reset()
 
@@ -41,7 +42,6 @@ def arch(request):
 @pytest.fixture
 def cpu():
     """Taichi on the CPU backend only (bit-exactness, float-heavy reference tests)."""
-    ti.init(arch=ti.cpu, enable_fallback=False, random_seed=0, offline_cache=True,
-            log_level=ti.WARN)
+    init_taichi("cpu", log_level=ti.WARN)
     yield "cpu"
     ti.reset()

@@ -3,6 +3,7 @@ synthetic cases with known answers."""
 import numpy as np
 import pytest
 
+from app.backend import init_taichi
 from ti_sim.config import ConfigError
 from ti_sim.control import (CUT_CLEARANCE, brittleness_from_pixels, fragments, hard_regions, hierarchy_levels,
                             load_map, project_map, report, strength_scale)
@@ -138,7 +139,7 @@ def statue_trials():
     from scenes.statue import SCENE, ball
     from ti_sim.build import build_simulation
     from ti_sim.control import trial
-    ti.init(arch=ti.cpu, random_seed=0, offline_cache=True, log_level=ti.WARN)
+    init_taichi("cpu", log_level=ti.WARN)
     built = build_simulation(SCENE)
     runs = {}
     for mode, speed in (("hierarchy", WEAK), ("hierarchy", MEDIUM), ("hierarchy", STRONG),

@@ -5,6 +5,7 @@ import pytest
 import taichi as ti
 from scipy import stats
 
+from app.backend import init_taichi
 from ti_sim import crushing
 
 
@@ -62,7 +63,7 @@ def test_top_size_falls_with_energy_and_crush_threshold_is_where_it_reaches_the_
 @pytest.fixture(scope="module")
 def pillar_run():
     """The pillar scene run for 1 s without rendering: crushing, debris and their masses."""
-    ti.init(arch=ti.cpu, random_seed=0, offline_cache=True, log_level=ti.WARN)
+    init_taichi("cpu", log_level=ti.WARN)
     from scenes import get_scene
     from ti_sim.build import build_simulation
     sim = build_simulation(get_scene("pillar"), with_pieces=False)

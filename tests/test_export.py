@@ -37,8 +37,9 @@ def exported(tmp_path_factory):
 
     from scenes import get_scene
     from ti_render.export import Exporter
+    from app.backend import init_taichi
     from app.shot import Shot
-    ti.init(arch=ti.cpu, random_seed=0, offline_cache=True, log_level=ti.WARN)
+    init_taichi("cpu", log_level=ti.WARN)
     tmp_path = tmp_path_factory.mktemp("export")
     shot = Shot(get_scene("pillar"), res=(96, 64))
     exporter = Exporter(shot, str(tmp_path / "shot.npz"), str(tmp_path / "glb"), dust_every=2)

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import taichi as ti
 
+from app.backend import init_taichi
 from ti_render.camera import Camera
 from ti_render.raster import INF_DEPTH, Rasterizer
 
@@ -90,9 +91,8 @@ class Scene:
 
 @pytest.fixture(scope="module", params=["cpu", "vulkan"])
 def env(request):
-    arch = getattr(ti, request.param)
     try:
-        ti.init(arch=arch, enable_fallback=False, random_seed=0)
+        init_taichi(request.param, log_level=ti.WARN)
     except Exception as exc:  # no Vulkan driver: the CPU run still covers the logic
         pytest.skip(f"{request.param} unavailable: {exc}")
     rast = Rasterizer(res=RES, max_vertices=MAX_V, max_triangles=MAX_T, max_spheres=MAX_S,

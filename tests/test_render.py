@@ -12,6 +12,7 @@ import taichi as ti
 import trimesh
 from scipy.spatial import cKDTree
 
+from app.backend import init_taichi
 from ti_render.camera import Camera
 from ti_render.fragments import ALWAYS_CRACK, CRACK, HIDDEN, SURFACE, FragmentMesh
 from ti_render.raster import Rasterizer
@@ -98,7 +99,7 @@ class Rig:
 
 @pytest.fixture(scope="module")
 def rig():
-    ti.init(arch=ti.cpu, enable_fallback=False, random_seed=0, offline_cache=True, log_level=ti.WARN)
+    init_taichi("cpu", log_level=ti.WARN)
     yield Rig()
     ti.reset()
 
