@@ -338,6 +338,8 @@ def make_rows(configs) -> list[dict]:
                 "elements": c["elements"], "bonds": c["bonds"], "variant": variant,
                 "ms_per_substep": s["median"], "ms_spread": [s["min"], s["max"]],
                 "element_substeps_per_s": c["elements"] / (s["median"] / 1e3),
+                # what users feel: simulated seconds per wall-clock second at the solver's step
+                "sim_s_per_s": c["dt"] / (s["median"] / 1e3),
                 "launches_per_substep": d["launches_per_substep"],
                 "peak_rss_mb": c["peak_rss_mb"], "requested_elements": c["requested"],
                 "box_m": c["box_m"], "dt": c["dt"], "ms_per_batch_substep": d["ms_per_substep"],
@@ -390,18 +392,19 @@ def print_table(doc) -> None:
     rows = sorted(doc["rows"], key=lambda r: (r["elements"], r["variant"]))
     print(f"sim benchmark on {doc['machine']} ({doc['arch']}), {doc['when']}")
     header = (f"{'elements':>8} {'bonds':>7} {'variant':<10} {'ms/substep':>10} {'[min, max]':>17} "
-              f"{'elem-substeps/s':>15} {'launch':>6} {'per-elem vs ref':>15} {'RSS MB':>7} {'compile s':>9} "
+              f"{'elem-substeps/s':>15} {'sim s/s':>7} {'launch':>6} {'per-elem vs ref':>15} {'RSS MB':>7} {'compile s':>9} "
               f"{'CPU ms':>7} {'CPU/elem vs ref':>15} {'load':>5}")
     print_header(header)
     for r in rows:
         lo, hi = r["ms_spread"]
         print(f"{r['elements']:>8} {r['bonds']:>7} {r['variant']:<10} {r['ms_per_substep']:>10.3f} "
-              f"{f'[{lo:.3f}, {hi:.3f}]':>17} {r['element_substeps_per_s']:>15.3g} "
+              f"{f'[{lo:.3f}, {hi:.3f}]':>17} {r['element_substeps_per_s']:>15.3g} {r['sim_s_per_s']:>7.3f} "
               f"{r['launches_per_substep']:>6} {r['per_element_cost_vs_ref']:>15.2f} "
               f"{r['peak_rss_mb']:>7.0f} {r['compile_s']:>9.2f} {r['cpu_ms_per_substep']:>7.3f} "
               f"{r['per_element_cpu_vs_ref']:>15.2f} "
               f"{max(r['load_average']):>5.1f}")
-    print("ms/substep: wall-clock median of the batches, [min, max] over them; CPU ms: process CPU "
+    print("ms/substep: wall-clock median of the batches, [min, max] over them; sim s/s: simulated "
+          "seconds per wall-clock second at the solver's step (1 is real time); CPU ms: process CPU "
           "time per substep (all threads); load: 1-minute load average around the timed batches.")
     for variant, s in doc["linearity"].items():
         print(f"linearity ({variant}): worst per-element cost {s['worst_deviation_from_reference']:+.0%} "
