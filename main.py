@@ -109,9 +109,12 @@ def render_video(scene, res, frames, fps, out, stats_path, seed, arch, look, exp
     records = []
     try:
         for _ in tqdm(range(frames), desc=f"{scene.name} -> {out}", unit="frame", file=sys.stderr):
+            start = time.perf_counter()
             shot.frame()
-            writer.append(shot.raster.to_numpy_rgb8())
-            records.append(shot.record())
+            picture = shot.display_image()
+            frame_ms = 1e3 * (time.perf_counter() - start)  # the time the stages share out
+            records.append(dict(shot.record(), frame_ms=round(frame_ms, 3)))
+            writer.append(picture)
             if exporter is not None:
                 exporter.capture()
     except SimulationError:

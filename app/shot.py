@@ -1,8 +1,10 @@
 """One scene being simulated and drawn: the frame loop that the window and the video share.
 
 A Shot owns a Simulation, the fragment mesh, the rasterizer and the camera; `frame()` advances
-the simulation by one display frame (Simulation.step_frame) and draws it, and `record()` returns the per-frame
-figures of `render --stats`.
+the simulation by one display frame (Simulation.step_frame) and draws it, `display_image()`
+turns the drawing into the picture shown or written, and `record()` returns the per-frame
+figures of `render --stats`. `ms` times each stage of the last frame; a stage that did not run
+in it reads 0.
 """
 import dataclasses
 import time
@@ -34,6 +36,9 @@ def dust_look(lighting):
 
 
 STAGE_NAMES = ("sim", "dust", "raster", "volume", "composite")
+"""The stages of a frame, in order: the elements (and debris), the dust grid, the opaque
+drawing with its shadow maps, the dust's volume pass, and the composite into the displayed
+8-bit picture (the window: its image, overlay, HUD and present)."""
 DEBRIS_TRIANGLES = 60_000
 """Room for debris pieces in the draw buffers (about 1,500 pieces of ~40 triangles)."""
 
@@ -68,6 +73,7 @@ class Shot:
         self.frame_index = 0
         self.last_substeps = 0
         self.last_sim_dt = 0.0
+        self.ms_per_substep = None  # the last simulated frame's cost (the window's budget)
         self.ms = dict.fromkeys(STAGE_NAMES, 0.0)
 
     def camera_preset(self, name="home"):
@@ -111,11 +117,18 @@ class Shot:
         done = self.sim.step_frame(1.0 / self.fps, max_substeps=max_substeps)
         self.ms["sim"], self.ms["dust"] = done.ms_sim, done.ms_dust
         self.last_substeps, self.last_sim_dt = done.substeps, done.sim_dt
+        self.ms_per_substep = done.ms_sim / max(done.substeps, 1)
         self.frame_index += 1
+
+    def hold(self):
+        """A frame shown without simulating (paused): no substeps, no simulated time."""
+        self.ms["sim"] = self.ms["dust"] = 0.0
+        self.last_substeps, self.last_sim_dt = 0, 0.0
 
     def draw(self):
         """Render the current state into `raster.image` (and `raster.depth`)."""
         self.draw_opaque()
+        self.ms["volume"] = 0.0
         if self.volume is not None and self.world.dust.has_dust():
             start = time.perf_counter()
             self.volume.render(self.camera, self.raster, samples=self.volume_samples,
@@ -145,6 +158,13 @@ class Shot:
     def frame(self):
         self.step()
         self.draw()
+
+    def display_image(self) -> np.ndarray:
+        """This frame's picture, (H, W, 3) uint8 sRGB (timed as the composite stage)."""
+        start = time.perf_counter()
+        rgb8 = self.raster.to_numpy_rgb8()
+        self.ms["composite"] = 1e3 * (time.perf_counter() - start)
+        return rgb8
 
     def throw_from_camera(self, u, v, speed=None, radius=None, density=None):
         """Throw a ball (the scene's click ball unless given) from the camera through screen
@@ -189,7 +209,7 @@ class Shot:
         dust_residual (the air's max |divergence| after / before its last pressure
         projection), dust_grid_mass, dust_injected, dust_dissipated, dust_outflow (kg, the
         dust ledger: grid mass = injected - dissipated - outflow; absent without dust), and
-        ms ({stage: milliseconds} of this frame's sim, dust, raster, volume, composite)."""
+        ms ({stage: milliseconds} of this frame's STAGE_NAMES, 0 for a stage that did not run)."""
         s = self.world.stats()
         return {"frame": self.frame_index - 1, "t": s.t, "substeps": self.last_substeps,
                 "elements_alive": s.elements_alive, "elements_asleep": s.elements_asleep,

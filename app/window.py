@@ -248,10 +248,9 @@ class WindowApp:
 
     def substep_budget(self):
         """Substeps that fit sim_budget_ms at the last measured cost (None before measuring)."""
-        if not self.shot.last_substeps:
+        if self.shot.ms_per_substep is None:
             return None
-        per_substep = self.shot.ms["sim"] / self.shot.last_substeps
-        return max(1, int(self.sim_budget_ms() / max(per_substep, 1e-3)))
+        return max(1, int(self.sim_budget_ms() / max(self.shot.ms_per_substep, 1e-3)))
 
     def hud(self):
         s = self.shot.world.stats()
@@ -268,7 +267,7 @@ class WindowApp:
             g.text(f"elements {s.elements_alive} ({s.elements_asleep} asleep)   bonds {s.bonds_intact} "
                    f"intact / {broken} broken")
             g.text(f"sim {ms['sim']:.1f} ms ({self.shot.last_substeps} substeps)  dust {ms['dust']:.1f}  "
-                   f"raster {ms['raster']:.1f}  volume {ms['volume']:.1f} ms")
+                   f"raster {ms['raster']:.1f}  volume {ms['volume']:.1f}  composite {ms['composite']:.1f} ms")
             if s.elements_crushed or s.debris_alive:
                 g.text(f"crushed {s.elements_crushed}   debris {s.debris_alive}   dust {s.mass_dust:.2f} kg")
             g.text(f"overlay (O): {self.overlay.name}" + ("   REC" if self.recorder else ""))
@@ -316,29 +315,34 @@ class WindowApp:
                     self.log(f"stopped: {err}")
                     print(f"{self.shot.scene.name}: stopped: {err}", file=sys.stderr, flush=True)
                 self.step_once = False
+            else:
+                self.shot.hold()
             self.shot.draw()
+            present = time.perf_counter()  # the composite: picture, overlay, HUD and show
             if self.recorder is not None:
-                self.recorder.append(self.shot.raster.to_numpy_rgb8())
-            if records is not None:
-                records.append(dict(self.shot.record(), paused=self.paused,
-                                    projectiles_thrown=self.shot.world.projectiles_used))
+                self.recorder.append(self.shot.display_image())
             self.canvas.set_image(self.shot.raster.image)
             self.overlay.draw(self.window, self.canvas, self.shot.camera, self.res[0] / self.res[1])
-            now = time.perf_counter()
-            self.fps = 0.9 * self.fps + 0.1 / max(now - last, 1e-6) if frames else 1.0 / max(now - last, 1e-6)
-            self.draw_ms = max(0.0, 1e3 * (now - last) - self.shot.ms["sim"])
-            last = now
             self.hud()
             frames += 1
-            if max_frames is not None and frames >= max_frames:
-                if screenshot:
-                    self.window.save_image(screenshot)
-                break
-            if not self.headless:
+            done = max_frames is not None and frames >= max_frames
+            if done and screenshot:
+                self.window.save_image(screenshot)
+            elif not done and not self.headless:
                 self.window.show()
                 if frames == 1:
                     print(f"{self.shot.scene.name}: window open, H lists the keys", file=sys.stderr,
                           flush=True)
+            now = time.perf_counter()
+            self.shot.ms["composite"] = 1e3 * (now - present)
+            if records is not None:
+                records.append(dict(self.shot.record(), paused=self.paused, frame_ms=round(1e3 * (now - last), 3),
+                                    projectiles_thrown=self.shot.world.projectiles_used))
+            self.fps = 0.9 * self.fps + 0.1 / max(now - last, 1e-6) if frames > 1 else 1.0 / max(now - last, 1e-6)
+            self.draw_ms = max(0.0, 1e3 * (now - last) - self.shot.ms["sim"])
+            last = now
+            if done:
+                break
         if screenshot and (max_frames is None or frames < max_frames):
             self.window.save_image(screenshot)
         if self.recorder is not None:

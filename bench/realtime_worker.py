@@ -33,7 +33,7 @@ def main(argv):
     try:
         from app.window import WindowApp
     except ImportError:  # a baseline revision from before the app package
-        from ti_render.window import WindowApp
+        from app.window import WindowApp
 
     headless = not os.environ.get("DISPLAY")
     app = WindowApp(get_scene(scene_name), res=(width, height), headless=headless)

@@ -25,7 +25,7 @@ RES_ARG = f"{RES[0]}x{RES[1]}"
 MODES = ("tension", "shear", "bending", "twist", "crush")
 STAGES = ("sim", "dust", "raster", "volume", "composite")
 FRAME_KEYS = ("frame", "t", "substeps", "elements_alive", "bonds_intact", "bonds_broken",
-              "kinetic_energy", "elastic_energy", "ms")
+              "kinetic_energy", "elastic_energy", "ms", "frame_ms")
 
 
 def run_main(*args, cwd=ROOT, env=None, timeout=300):
@@ -147,8 +147,15 @@ def test_render_stats_follow_the_contract(rendered):
     for before, after in zip(frames, frames[1:]):
         for mode in MODES:
             assert after["bonds_broken"][mode] >= before["bonds_broken"][mode]
-    # the sim stage really ran and was timed
-    assert all(rec["ms"]["sim"] > 0 for rec in frames), [rec["ms"] for rec in frames]
+    # every stage that ran was timed, one that did not reads 0, and they share out the frame
+    for rec in frames:
+        ms = rec["ms"]
+        assert ms["sim"] > 0 and ms["raster"] > 0 and ms["composite"] > 0, ms
+        if rec.get("dust_grid_mass", 0.0) == 0.0:
+            assert ms["dust"] == 0 and ms["volume"] == 0, f"no dust yet, yet dust stages timed: {ms}"
+        total = sum(ms.values())
+        assert 0.9 * rec["frame_ms"] <= total <= rec["frame_ms"] + 1e-3, \
+            f"stages sum to {total:.3f} ms of a {rec['frame_ms']:.3f} ms frame: {ms}"
 
 
 # ---------------------------------------------------------------------------- other outputs
