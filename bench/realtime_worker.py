@@ -27,13 +27,16 @@ def main(argv):
     scene_name, width, height, arch, warmup_s, frames, _, out = argv
     width, height, frames, warmup_s = int(width), int(height), int(frames), float(warmup_s)
     import taichi as ti
-    from app.backend import init_taichi
-    init_taichi(arch, log_level=ti.ERROR)
+    try:  # each tree compiles as its own app does
+        from app.backend import init_taichi
+        init_taichi(arch, log_level=ti.ERROR)
+    except ImportError:  # a baseline revision from before the app package
+        ti.init(arch=getattr(ti, arch), log_level=ti.ERROR, offline_cache=True, random_seed=0)
     from scenes import get_scene
     try:
         from app.window import WindowApp
-    except ImportError:  # a baseline revision from before the app package
-        from app.window import WindowApp
+    except ImportError:
+        from ti_render.window import WindowApp
 
     headless = not os.environ.get("DISPLAY")
     app = WindowApp(get_scene(scene_name), res=(width, height), headless=headless)
