@@ -91,8 +91,9 @@ def test_render_stats_and_export_repeat_with_the_spotlight(tmp_path):
                               cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
         assert done.returncode == 0, done.stderr[-3000:]
         frames = json.loads((folder / "s.json").read_text())["frames"]
-        for record in frames:
+        for record in frames:  # all but the timings
             record.pop("ms")
+            record.pop("frame_ms")
         export = np.load(folder / "e.npz")
         outputs.append((frames, {key: hashlib.sha256(export[key].tobytes()).hexdigest() for key in export}))
     (frames_1, export_1), (frames_2, export_2) = outputs
