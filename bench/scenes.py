@@ -10,6 +10,9 @@ first ones before anything breaks. It reports
 - the top-level loops compiled into the substep megakernel (crushing adds its own) and which
   kernels ran at all, by stage (a disabled stage must launch none);
 - the median ms per frame of each stage, before the first dust and after it;
+- the real-time factor: simulated seconds per wall-clock second of the simulation (sim and
+  dust) alone and of the whole frame (every stage, the composite included), over the frames
+  after the first (which compiles);
 - how little inactive regions cost: frames whose dust step was skipped (no dust yet), the
   share of dust bricks that are occupied, of pixels the hull marcher entered, and of debris
   pieces asleep.
@@ -81,6 +84,8 @@ def stage_of(kernel: str) -> str:
 def worker(scene_name: str, profile: bool) -> dict:
     """One scene's figures; with `profile`, the kernel launches (the profiler syncs after
     every kernel, so the timings come from a run without it)."""
+    import time
+
     import numpy as np
     import taichi as ti
     from app.backend import init_taichi
@@ -97,11 +102,13 @@ def worker(scene_name: str, profile: bool) -> dict:
     frames, launched = [], {}
     for f in range(FRAMES):
         ti.profiler.clear_kernel_profiler_info()
-        shot.ms.update(dust=0.0, volume=0.0)  # stages that do not run this frame report 0
+        start = time.perf_counter()
         shot.step()
         dusty = w.dust is not None and w.dust.has_dust()
         shot.draw()
-        record = {"frame": f, "dust": dusty, "ms": dict(shot.ms)}
+        shot.display_image()
+        record = {"frame": f, "dust": dusty, "ms": dict(shot.ms), "sim_dt": shot.last_sim_dt,
+                  "frame_ms": 1e3 * (time.perf_counter() - start)}
         if shot.volume is not None:
             v = shot.volume
             record["bricks_occupied"] = int(v.bricks_nonempty[None]) / int(np.prod(v.nbricks)) if dusty else 0.0
@@ -150,6 +157,10 @@ def summarise(r: dict) -> dict:
            "launches_before_dust": {k: max((f["launches"].get(k, 0) for f in calm), default=0)
                                     for k in ("dust", "volume")},
            "ms_with_dust": {k: med(dusty, k) for k in stages}}
+    timed = frames[1:]  # the first frame compiles
+    simulated = sum(f["sim_dt"] for f in timed)
+    row["realtime_factor_sim"] = simulated / (sum(f["ms"]["sim"] + f["ms"]["dust"] for f in timed) / 1e3)
+    row["realtime_factor"] = simulated / (sum(f["frame_ms"] for f in timed) / 1e3)
     if dusty and "bricks_occupied" in dusty[-1]:
         row["bricks_occupied"] = statistics.median(f["bricks_occupied"] for f in dusty)
         row["pixels_marched"] = statistics.median(f["pixels_marched"] for f in dusty)
@@ -189,7 +200,7 @@ def print_table(doc):
     on = lambda b: "yes" if b else "-"  # noqa: E731
     print(f"{'scene':9s} {'elem':>5s} {'crush':>5s} {'dust':>4s} {'spot':>4s} {'ctrl':>4s} {'tasks':>5s} "
           f"{'debris MB':>9s} {'dust MB':>7s} {'vol MB':>6s} {'spot MB':>7s} | ms before dust: sim dust raster volume"
-          f" | ms with dust: sim dust raster volume | bricks pixels asleep")
+          f" | ms with dust: sim dust raster volume | bricks pixels asleep | real time: sim, frame")
     for r in doc["rows"]:
         f, mb = r["features"], r["field_mb"]
         b, d = r["ms_before_dust"], r["ms_with_dust"]
@@ -199,7 +210,8 @@ def print_table(doc):
               f"{on(f['spotlight']):>4s} {on(f['control']):>4s} {r['substep_tasks']:5d} "
               f"{mb['debris']:9.2f} {mb['dust']:7.2f} {mb['volume']:6.2f} {mb['spotlight']:7.2f} | "
               f"{b['sim']:6.0f} {b['dust']:4.0f} {b['raster']:6.0f} {b['volume']:6.0f} ({r['frames_without_dust']} fr) | "
-              f"{d['sim']:6.0f} {d['dust']:4.0f} {d['raster']:6.0f} {d['volume']:6.0f} ({r['frames_with_dust']} fr) | {extra}")
+              f"{d['sim']:6.0f} {d['dust']:4.0f} {d['raster']:6.0f} {d['volume']:6.0f} ({r['frames_with_dust']} fr) | {extra}"
+              f" | {r['realtime_factor_sim']:.4f} {r['realtime_factor']:.4f}")
 
 
 if __name__ == "__main__":
