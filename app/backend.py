@@ -6,9 +6,9 @@ ARCHS = ("cpu", "vulkan", "cuda", "gpu")
 
 COMPILE_OPTIONS = dict(offline_cache=True, cfg_optimization=False)
 """How every process compiles its kernels. Kernels go to Taichi's offline cache, and its
-control-flow-graph optimisation pass is skipped: the wall's first frame compiles in 37 s
-instead of 62 s cold, and its substeps run no slower (interleaved frame timings within the
-machine's noise)."""
+control-flow-graph optimisation pass is skipped: a cold 3-frame render of the wall takes 37 s
+instead of 62 s, and substeps and drawing run no slower (interleaved bench sim and bench
+realtime runs agree within 1-4%)."""
 
 
 class BackendError(Exception):

@@ -325,10 +325,10 @@ class WindowApp:
             self.overlay.draw(self.window, self.canvas, self.shot.camera, self.res[0] / self.res[1])
             self.hud()
             frames += 1
-            done = max_frames is not None and frames >= max_frames
-            if done and screenshot:
+            last_frame = max_frames is not None and frames >= max_frames
+            if last_frame and screenshot:
                 self.window.save_image(screenshot)
-            elif not done and not self.headless:
+            elif not last_frame and not self.headless:
                 self.window.show()
                 if frames == 1:
                     print(f"{self.shot.scene.name}: window open, H lists the keys", file=sys.stderr,
@@ -341,7 +341,7 @@ class WindowApp:
             self.fps = 0.9 * self.fps + 0.1 / max(now - last, 1e-6) if frames > 1 else 1.0 / max(now - last, 1e-6)
             self.draw_ms = max(0.0, 1e3 * (now - last) - self.shot.ms["sim"])
             last = now
-            if done:
+            if last_frame:
                 break
         if screenshot and (max_frames is None or frames < max_frames):
             self.window.save_image(screenshot)
