@@ -14,7 +14,8 @@ import time
 
 os.environ.setdefault("TI_LOG_LEVEL", "error")  # before taichi is imported: no banner on stdout
 
-from app.backend import ARCHS, BackendError, init_taichi
+from app import backend
+from app.backend import ARCHS, BackendError, default_arch, init_taichi
 from bench import SUITES
 from scenes import DEFAULT_SCENE, SCENES, get_scene
 from ti_render.output import FrameWriter, OutputError, check_image_path, check_writable
@@ -101,6 +102,7 @@ def render_video(scene, res, frames, fps, out, stats_path, seed, arch, look, exp
     from app.shot import Shot
     started = time.perf_counter()
     shot = Shot(scene, res=res, seed=seed, fps=fps, **look)
+    announce_backend()
     writer = FrameWriter(out, fps)
     exporter = None
     if export and (export.get("npz") or export.get("glb")):
@@ -136,6 +138,14 @@ def render_video(scene, res, frames, fps, out, stats_path, seed, arch, look, exp
              f"contact list full and went without those contacts; raise solver.cell_capacity "
              f"or solver.neighbor_capacity.")
     return 0
+
+
+def announce_backend():
+    """Say once, on stderr, which backend runs and why (after the scene is built: bad input
+    stays one sentence)."""
+    if backend.chosen:
+        note(backend.chosen)
+        backend.chosen = ""
 
 
 def write_stats(path, shot, arch, seed, started, records, **extra):
@@ -230,6 +240,7 @@ def cmd_run(args):
         except RuntimeError as err:  # GGUI raises RuntimeError when Vulkan cannot present
             problem = f"the window could not open ({str(err).splitlines()[0][:120]})"
         else:
+            announce_backend()
             started, records = time.perf_counter(), []
             app.loop(max_frames=args.frames, screenshot=args.screenshot,
                      records=records if args.stats else None)
@@ -248,6 +259,7 @@ def cmd_bench(args):
     from bench import run_suite
     if args.suite not in ("sim", "realtime", "scenes", "stress"):  # these run their measurements in subprocesses
         init_taichi(args.arch)
+        announce_backend()
     return run_suite(args.suite, args)
 
 
@@ -257,7 +269,9 @@ def build_parser():
 
     def common(p):
         p.add_argument("--scene", default=DEFAULT_SCENE, help=f"scene name ({', '.join(SCENES)})")
-        p.add_argument("--arch", default="cpu", choices=ARCHS, help="Taichi backend (default cpu)")
+        p.add_argument("--arch", default=default_arch(), choices=ARCHS,
+                       help="Taichi backend (default auto: CUDA, else Vulkan on a hardware GPU, else "
+                            "the CPU; $DESTRUCTION_ARCH sets another default)")
         p.add_argument("--res", default="640x360", help="image size WIDTHxHEIGHT")
         p.add_argument("--seed", default=0, type=non_negative_int, help="packing and jitter seed")
         p.add_argument("--dt", default=None, type=float,
@@ -306,7 +320,8 @@ def build_parser():
 
     bench = sub.add_parser("bench", help="benchmarks (results in bench/results/)")
     bench.add_argument("suite", choices=SUITES, help="which benchmark")
-    bench.add_argument("--arch", default="cpu", choices=ARCHS)
+    bench.add_argument("--arch", default=default_arch(), choices=ARCHS,
+                       help="Taichi backend, as for run and render (default auto)")
     bench.add_argument("--sizes", default="1000,4000,16000,64000", help="element counts")
     bench.add_argument("--repeats", type=positive_int, default=5)
     bench.add_argument("--frames", type=positive_int, default=None,

@@ -1,16 +1,20 @@
 """Shared fixtures: one Taichi runtime per test on the requested backend.
 
-Tests run on the CPU backend; those that take the `arch` fixture also run on Vulkan
-when Mesa's lavapipe (or a real Vulkan driver) is present.
+Tests run on the CPU backend, the command lines they start included (DESTRUCTION_ARCH=cpu,
+whatever GPU the machine has); those that take the `arch` fixture also run on Vulkan when
+Mesa's lavapipe (or a real Vulkan driver) is present.
 """
 import functools
+import os
 import subprocess
 import sys
 
 import pytest
 import taichi as ti
 
-from app.backend import init_taichi
+from app.backend import ARCH_ENV, init_taichi
+
+os.environ[ARCH_ENV] = "cpu"
 
 
 @functools.lru_cache(maxsize=None)

@@ -321,21 +321,49 @@ def test_run_without_display_renders_video(tmp_path):
 
 
 # ---------------------------------------------------------------------------- backends
-def test_arch_gpu_runs_on_vulkan_or_says_cpu(tmp_path):
-    from tests.conftest import vulkan_available
-    out, stats = tmp_path / "gpu.mp4", tmp_path / "gpu.json"
-    done = run_main("render", "--arch", "gpu", "--scene", "drop", "--frames", 1, "--res", RES_ARG,
-                    "--out", out, "--stats", stats, timeout=400)
+def test_default_backend_fits_the_machine_and_says_why(tmp_path):
+    """Without --arch (and without DESTRUCTION_ARCH) the render takes the backend that the
+    drivers' own answer calls for (app.backend.gpu_plan of app.gpu_probe), and says which and
+    why in one line; on a machine whose only Vulkan device is a software renderer (lavapipe
+    here) that is the CPU."""
+    from app.backend import ARCH_ENV, gpu_plan, probe_gpus
+    out, stats = tmp_path / "auto.mp4", tmp_path / "auto.json"
+    env = {k: v for k, v in os.environ.items() if k != ARCH_ENV}
+    done = run_main("render", "--scene", "drop", "--frames", 1, "--res", RES_ARG, "--out", out,
+                    "--stats", stats, timeout=400, env=env)
     assert done.returncode == 0, describe(done)
+    said = [line for line in stderr_lines(done) if line.startswith("backend: ")]
+    assert len(said) == 1, f"expected one 'backend: ...' line\n{describe(done)}"
+    gpus = probe_gpus()
+    expected = gpu_plan(gpus)[0][0]
     arch = json.loads(stats.read_text())["arch"]
-    fallback = [line for line in stderr_lines(done) if "cpu" in line.lower() and "gpu" in line.lower()]
-    if arch == "cpu":
-        assert len(fallback) == 1, f"--arch gpu ran on the CPU without saying so once\n{describe(done)}"
-        assert not vulkan_available(), "Vulkan works here, yet --arch gpu fell back to the CPU"
-    else:
-        assert arch in ("vulkan", "cuda"), f"--arch gpu reported arch {arch!r}"
-        assert not fallback, f"ran on {arch} but printed a CPU fallback note: {fallback}"
+    assert arch == expected and said[0].startswith(f"backend: {expected} ("), (arch, said, gpus)
+    if not gpus["cuda"] and gpus["vulkan"] and all(kind == "cpu" for _, kind in gpus["vulkan"]):
+        assert arch == "cpu" and "software" in said[0], said
     assert len(read_video(out)) == 1
+
+
+def test_backend_plan_prefers_cuda_then_a_hardware_vulkan_gpu_and_never_a_software_one():
+    from app.backend import gpu_plan
+    lavapipe, nvidia = ("llvmpipe (LLVM 15.0.6, 256 bits)", "cpu"), ("NVIDIA RTX A6000", "discrete")
+    assert gpu_plan({"cuda": ["NVIDIA H100"], "vulkan": [nvidia]})[0] == ["cuda", "vulkan", "cpu"]
+    assert gpu_plan({"cuda": ["NVIDIA H100"], "vulkan": []})[0] == ["cuda", "cpu"]
+    assert gpu_plan({"cuda": [], "vulkan": [lavapipe, ("Intel(R) Iris Xe", "integrated")]})[0] == ["vulkan", "cpu"]
+    plan, why = gpu_plan({"cuda": [], "vulkan": [lavapipe]})
+    assert plan == ["cpu"] and "software" in why and "llvmpipe" in why, why
+    assert gpu_plan({"cuda": [], "vulkan": []})[0] == ["cpu"]
+
+
+def test_gpu_probe_names_this_machines_vulkan_devices_by_kind():
+    """The probe asks the Vulkan loader itself: every device it lists has one of Vulkan's
+    device types, and Mesa's llvmpipe, where present, is a software (cpu) device."""
+    from app.backend import probe_gpus
+    from app.gpu_probe import VULKAN_KINDS
+    from tests.conftest import vulkan_available
+    gpus = probe_gpus()
+    assert all(kind in VULKAN_KINDS for _, kind in gpus["vulkan"]), gpus
+    assert all(kind == "cpu" for name, kind in gpus["vulkan"] if "llvmpipe" in name), gpus
+    assert bool(gpus["vulkan"]) == vulkan_available(), gpus
 
 
 # ---------------------------------------------------------------------------- bad input
