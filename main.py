@@ -105,9 +105,9 @@ def render_video(scene, res, frames, fps, out, stats_path, seed, arch, look, exp
     announce_backend()
     writer = FrameWriter(out, fps)
     exporter = None
-    if export and (export.get("npz") or export.get("glb")):
+    if export and any(export.values()):
         from ti_render.export import Exporter
-        exporter = Exporter(shot, export.get("npz"), export.get("glb"))
+        exporter = Exporter(shot, export.get("npz"), export.get("glb"), export.get("usd"))
     records = []
     try:
         for _ in tqdm(range(frames), desc=f"{scene.name} -> {out}", unit="frame", file=sys.stderr):
@@ -162,11 +162,19 @@ def check_output_file(option, path, extension=None):
     """A file an option will write: its folder must exist and be writable."""
     if path is None:
         return
-    if extension and not path.endswith(extension):
-        raise UsageError(f"{option} {path!r} must end in {extension}.")
+    extensions = (extension,) if isinstance(extension, str) else extension
+    if extension and not path.endswith(extensions):
+        raise UsageError(f"{option} {path!r} must end in {' or '.join(extensions)}.")
     folder = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(folder) or not os.access(folder, os.W_OK):
         raise UsageError(f"{option} {path!r}: the folder {folder!r} does not exist or is not writable.")
+
+
+def check_usd():
+    try:
+        import pxr.Usd  # noqa: F401
+    except ImportError:
+        raise UsageError("--export-usd needs usd-core (pip install usd-core), which is not installed.") from None
 
 
 def cmd_render(args):
@@ -174,12 +182,15 @@ def cmd_render(args):
     res = parse_res(args.res)
     check_output_file("--stats", args.stats)
     check_output_file("--export", args.export, ".npz")
+    check_output_file("--export-usd", args.export_usd, (".usdc", ".usda", ".usd"))
+    if args.export_usd:
+        check_usd()
     if args.export_glb:
         check_writable(os.path.join(args.export_glb, ""))
     check_writable(args.out)
     arch = init_taichi(args.arch, args.seed)
     return render_video(scene, res, args.frames, args.fps, args.out, args.stats, args.seed, arch,
-                        look_options(args), {"npz": args.export, "glb": args.export_glb})
+                        look_options(args), {"npz": args.export, "glb": args.export_glb, "usd": args.export_usd})
 
 
 def look_options(args) -> dict:
@@ -315,6 +326,9 @@ def build_parser():
                         help="write element poses, debris, the break log and dust as .npz here")
     render.add_argument("--export-glb", default=None,
                         help="write the Voronoi pieces with their animation as <scene>.glb into this folder")
+    render.add_argument("--export-usd", default=None,
+                        help="write the shot as a USD stage (.usdc binary or .usda text): pieces, "
+                             "debris instances, balls and dust, time-sampled")
 
     sub.add_parser("scenes", help="list the scenes")
 

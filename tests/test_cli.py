@@ -406,6 +406,7 @@ def _bad_inputs():
         pytest.param(["render", "--map", "{tmp}/junk.obj", "--frames", "1", "--res", RES_ARG, "--out", out],
                      id="map-not-an-image"),
         pytest.param(["render", "--frames", "1", "--out", out, "--export", "{tmp}/x.txt"], id="export-not-npz"),
+        pytest.param(["render", "--frames", "1", "--out", out, "--export-usd", "{tmp}/x.obj"], id="export-usd-not-usd"),
         pytest.param(["render", "--frames", "1", "--out", out, "--export", "{tmp}/missing/x.npz"],
                      id="export-folder-missing"),
         pytest.param(["render", "--scene", "{tmp}/unknown_key.toml", "--frames", "1", "--out", out],

@@ -1,5 +1,5 @@
-"""The export of a shot (ti_render/export.py) read back: the npz against the run's own state,
-the glb's structure and animation against the npz."""
+"""The export of a shot (ti_render/export.py, ti_render/usd.py) read back: the npz against the
+run's own state, the glb's structure and animation and the USD stage against the npz."""
 import json
 import struct
 
@@ -42,17 +42,18 @@ def exported(tmp_path_factory):
     init_taichi("cpu", log_level=ti.WARN)
     tmp_path = tmp_path_factory.mktemp("export")
     shot = Shot(get_scene("pillar"), res=(96, 64))
-    exporter = Exporter(shot, str(tmp_path / "shot.npz"), str(tmp_path / "glb"), dust_every=2)
+    exporter = Exporter(shot, str(tmp_path / "shot.npz"), str(tmp_path / "glb"), str(tmp_path / "shot.usda"),
+                        dust_every=2)
     for _ in range(4):
         shot.frame()
         exporter.capture()
     exporter.close()
-    yield shot, np.load(tmp_path / "shot.npz"), read_glb(tmp_path / "glb" / "pillar.glb")
+    yield shot, np.load(tmp_path / "shot.npz"), read_glb(tmp_path / "glb" / "pillar.glb"), tmp_path / "shot.usda"
     ti.reset()
 
 
 def test_npz_holds_the_run(exported):
-    shot, npz, _ = exported
+    shot, npz, _, _ = exported
     state = shot.world.read_state()
     n, frames = shot.world.n_elements, 4
     assert npz["element_position"].shape == (frames, n, 3)
@@ -69,7 +70,7 @@ def test_npz_holds_the_run(exported):
 
 
 def test_glb_pieces_follow_their_elements(exported):
-    shot, npz, (doc, blob) = exported
+    shot, npz, (doc, blob), _ = exported
     packing = shot.packing
     nodes = doc["nodes"]
     assert len(nodes) == packing.n_elements
@@ -92,3 +93,42 @@ def test_glb_pieces_follow_their_elements(exported):
     mine = packing.piece_vertices[packing.piece_vertex_element == element]
     placed = local + packing.positions[element]
     assert all(np.min(np.linalg.norm(mine - p, axis=1)) < 1e-5 for p in placed)
+
+
+def test_usd_stage_holds_the_shot_as_the_npz_does(exported):
+    """Read back with pxr: one Xform and Mesh per Voronoi piece, a debris PointInstancer, the
+    ball and the dust points; metres, y up, the shot's frame rate and frames 1..F as time
+    codes; a piece's translate and orient at a frame are the npz pose of that frame, and the
+    debris instances of a frame are the npz debris of that frame."""
+    from pxr import Usd, UsdGeom
+    shot, npz, _, path = exported
+    stage = Usd.Stage.Open(str(path))
+    frames = len(npz["time"])
+    assert (stage.GetStartTimeCode(), stage.GetEndTimeCode()) == (1.0, float(frames))
+    assert stage.GetTimeCodesPerSecond() == stage.GetFramesPerSecond() == shot.fps
+    assert UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.y and UsdGeom.GetStageMetersPerUnit(stage) == 1.0
+    pieces = stage.GetPrimAtPath("/Shot/Pieces").GetChildren()
+    with_faces = np.unique(shot.packing.piece_vertex_element[shot.packing.piece_triangles[:, 0]])
+    assert len(pieces) == len(with_faces) == shot.packing.n_elements
+    assert all(p.GetChild("mesh").IsA(UsdGeom.Mesh) for p in pieces)
+    moved = int(np.argmax(np.linalg.norm(npz["element_position"][-1] - npz["element_position"][0], axis=1)))
+    xform = UsdGeom.Xformable(stage.GetPrimAtPath(f"/Shot/Pieces/piece_{moved}"))
+    for frame in (0, frames - 1):
+        translate, orient = (op.Get(frame + 1) for op in xform.GetOrderedXformOps())
+        assert np.allclose(translate, npz["element_position"][frame, moved], atol=1e-6)
+        w, xyz = orient.GetReal(), orient.GetImaginary()
+        assert np.allclose([w, *xyz], npz["element_rotation"][frame, moved], atol=1e-6)
+    instancer = UsdGeom.PointInstancer(stage.GetPrimAtPath("/Shot/Debris"))
+    parents = np.unique(npz["debris_parent"])
+    assert len(instancer.GetPrototypesRel().GetTargets()) == len(parents) > 0
+    rows = slice(npz["debris_offset"][-2], npz["debris_offset"][-1])
+    positions = np.asarray(instancer.GetPositionsAttr().Get(frames))
+    assert np.array_equal(positions, npz["debris_position"][rows])
+    indices = np.asarray(instancer.GetProtoIndicesAttr().Get(frames))
+    assert np.array_equal(parents[indices], npz["debris_parent"][rows])
+    ball = stage.GetPrimAtPath("/Shot/Projectiles/ball_0")
+    assert ball.IsA(UsdGeom.Sphere)
+    assert np.allclose(UsdGeom.Xformable(ball).GetOrderedXformOps()[0].Get(frames),
+                       npz["projectile_position"][-1, 0], atol=1e-6)
+    dust = UsdGeom.Points(stage.GetPrimAtPath("/Shot/Dust"))
+    assert dust.GetPointsAttr().GetTimeSamples() == [f + 1.0 for f in npz["dust_frame"]]

@@ -18,11 +18,11 @@ def partials(folder):
 
 
 def test_render_killed_while_writing_leaves_no_torn_video_or_export(tmp_path):
-    """SIGKILL while the mp4 is being written (the npz and glb come at the end): none of the
-    outputs exists under its name; the next run writes them whole and clears the leftovers."""
-    out, npz, glb = tmp_path / "shot.mp4", tmp_path / "shot.npz", tmp_path / "glb"
+    """SIGKILL while the mp4 is being written (the npz, glb and usd come at the end): none of
+    the outputs exists under its name; the next run writes them whole and clears the leftovers."""
+    out, npz, glb, usd = tmp_path / "shot.mp4", tmp_path / "shot.npz", tmp_path / "glb", tmp_path / "shot.usdc"
     args = [sys.executable, os.path.join(ROOT, "main.py"), "render", "--scene", "drop", "--res", "64x36",
-            "--out", str(out), "--export", str(npz), "--export-glb", str(glb) + "/"]
+            "--out", str(out), "--export", str(npz), "--export-glb", str(glb) + "/", "--export-usd", str(usd)]
     proc = subprocess.Popen(args + ["--frames", "600"], cwd=ROOT, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 600
@@ -32,11 +32,13 @@ def test_render_killed_while_writing_leaves_no_torn_video_or_export(tmp_path):
     time.sleep(1.0)  # frames are flowing into the temporary video
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    assert not out.exists() and not npz.exists() and not (glb / "drop.glb").exists(), os.listdir(tmp_path)
+    assert not out.exists() and not npz.exists() and not (glb / "drop.glb").exists() and not usd.exists(), \
+        os.listdir(tmp_path)
     assert partials(tmp_path), "the killed run's temporary video should be what is left"
     done = subprocess.run(args + ["--frames", "2"], cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-2000:]
     assert out.stat().st_size > 0 and len(np.load(npz)["time"]) == 2 and (glb / "drop.glb").stat().st_size > 0
+    assert usd.read_bytes()[:8] == b"PXR-USDC", "the .usdc should be USD's binary crate format"
     assert partials(tmp_path) == [], "the leftovers of the killed run should be gone"
 
 

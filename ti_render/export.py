@@ -9,9 +9,13 @@
   bond_pair (B, 2)               the elements each bond joins
   break_bond, break_time, break_mode (K,)   the break log: bond index, s, mode name
   debris_offset (F + 1,)         frame f's debris are rows debris_offset[f]:debris_offset[f+1] of
-  debris_position (D, 3), debris_rotation (D, 4), debris_size (D,), debris_parent (D,)
+  debris_position (D, 3), debris_rotation (D, 4), debris_size (D,), debris_parent (D,),
+  debris_id (D,)                 the piece's slot in the debris pool (stable over its life)
+  projectile_position (F, P, 3), projectile_radius (F, P)   each ball slot, m (radius 0: empty)
   dust_frame (G,), dust_density (G, nx, ny, nz)   the dust grid every DUST_EVERY frames, kg/m^3
   dust_lower (3,), dust_cell (1,)                 grid origin and cell size, m
+
+`render --export-usd shot.usdc` (or .usda) writes the same shot as a USD stage: see ti_render/usd.py.
 
 `render --export-glb folder/` writes folder/<scene>.glb: one node per Voronoi piece (its mesh
 in the element's frame, y up, metres) with a translation and rotation track over the shot's
@@ -29,11 +33,11 @@ DUST_EVERY = 10
 
 
 class Exporter:
-    def __init__(self, shot, npz_path=None, glb_dir=None, dust_every=DUST_EVERY):
-        self.shot, self.npz_path, self.glb_dir = shot, npz_path, glb_dir
+    def __init__(self, shot, npz_path=None, glb_dir=None, usd_path=None, dust_every=DUST_EVERY):
+        self.shot, self.npz_path, self.glb_dir, self.usd_path = shot, npz_path, glb_dir, usd_path
         self.dust_every = int(dust_every)
-        self.frames = {"time": [], "position": [], "rotation": [], "alive": []}
-        self.debris = {"position": [], "rotation": [], "size": [], "parent": []}
+        self.frames = {"time": [], "position": [], "rotation": [], "alive": [], "proj_x": [], "proj_radius": []}
+        self.debris = {"position": [], "rotation": [], "size": [], "parent": [], "id": []}
         self.debris_offset = [0]
         self.dust_frame, self.dust_density = [], []
 
@@ -47,6 +51,8 @@ class Exporter:
         self.frames["position"].append((self._rest + w.state.u.to_numpy()).astype(np.float32))
         self.frames["rotation"].append(w.state.q.to_numpy().astype(np.float32))
         self.frames["alive"].append(w.state.alive.to_numpy().astype(np.int8))
+        self.frames["proj_x"].append(w.state.proj_x.to_numpy())
+        self.frames["proj_radius"].append(w.state.proj_radius.to_numpy())   # 0: an empty slot
         pool = getattr(w, "debris", None) if w.crushing else None
         if pool is not None:
             n = min(int(pool.count[None]), pool.x.shape[0])
@@ -55,6 +61,7 @@ class Exporter:
             self.debris["rotation"].append(pool.q.to_numpy()[:n][keep])
             self.debris["size"].append(pool.size.to_numpy()[:n][keep])
             self.debris["parent"].append(pool.parent.to_numpy()[:n][keep])
+            self.debris["id"].append(np.flatnonzero(keep).astype(np.int32))   # pool slot
             self.debris_offset.append(self.debris_offset[-1] + int(keep.sum()))
         else:
             self.debris_offset.append(self.debris_offset[-1])
@@ -71,6 +78,9 @@ class Exporter:
         if self.glb_dir:
             os.makedirs(self.glb_dir, exist_ok=True)
             self.write_glb(os.path.join(self.glb_dir, f"{self.shot.scene.name}.glb"))
+        if self.usd_path:
+            from ti_render.usd import write_usd
+            write_usd(self.usd_path, self)
 
     # ------------------------------------------------------------------ npz
     def write_npz(self, path):
@@ -81,6 +91,7 @@ class Exporter:
                "element_position": np.stack(f["position"]),
                "element_rotation": np.stack(f["rotation"]),
                "element_alive": np.stack(f["alive"]),
+               "projectile_position": np.stack(f["proj_x"]), "projectile_radius": np.stack(f["proj_radius"]),
                "bond_pair": w.model.bond_pair.to_numpy()[:w.n_bonds],
                "break_bond": log["bond"], "break_time": log["time"],
                "break_mode": np.asarray(log["mode"], dtype="U8"),
@@ -88,7 +99,7 @@ class Exporter:
                "debris_offset": np.asarray(self.debris_offset, np.int64)}
         for key, parts in self.debris.items():
             width = {"position": (3,), "rotation": (4,)}.get(key, ())
-            dtype = np.int32 if key == "parent" else np.float32
+            dtype = np.int32 if key in ("parent", "id") else np.float32
             out[f"debris_{key}"] = np.concatenate(parts) if parts else np.zeros((0,) + width, dtype)
         if w.dust is not None:
             out["dust_frame"] = np.asarray(self.dust_frame, np.int32)
