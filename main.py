@@ -6,6 +6,7 @@ sentence on stderr and exit code 2, before any heavy work starts; a simulation t
 written up to it.
 """
 import argparse
+import contextlib
 import dataclasses
 import json
 import os
@@ -97,9 +98,14 @@ def cmd_scenes(args):
     return 0
 
 
-def render_video(scene, res, frames, fps, out, stats_path, seed, arch, look, export=None):
+def render_video(scene, res, frames, fps, out, stats_path, seed, arch, look, export=None, cache=None,
+                 replay=None):
+    """Render `frames` frames of `scene` to `out`. cache: (path, meta) to write the shot's
+    timeline to (ti_sim/timeline.py); replay: a CacheReader whose frames are drawn instead of
+    simulated."""
     from tqdm import tqdm
     from app.shot import Shot
+    from ti_sim.timeline import CacheWriter
     started = time.perf_counter()
     shot = Shot(scene, res=res, seed=seed, fps=fps, **look)
     announce_backend()
@@ -108,26 +114,43 @@ def render_video(scene, res, frames, fps, out, stats_path, seed, arch, look, exp
     if export and any(export.values()):
         from ti_render.export import Exporter
         exporter = Exporter(shot, export.get("npz"), export.get("glb"), export.get("usd"))
-    records = []
-    try:
-        for _ in tqdm(range(frames), desc=f"{scene.name} -> {out}", unit="frame", file=sys.stderr):
-            start = time.perf_counter()
-            shot.frame()
-            picture = shot.display_image()
-            frame_ms = 1e3 * (time.perf_counter() - start)  # the time the stages share out
-            records.append(dict(shot.record(), frame_ms=round(frame_ms, 3)))
-            writer.append(picture)
+    records, failure = [], None
+    with contextlib.ExitStack() as stack:
+        timeline = None
+        if cache is not None:
+            timeline = CacheWriter(stack.enter_context(written_atomically(cache[0])), cache[1])
+            stack.callback(timeline.close)   # kept up to a failure, like the video
+            timeline.add(0, shot.snapshot())
+        try:
+            for k in tqdm(range(frames), desc=f"{scene.name} -> {out}", unit="frame", file=sys.stderr):
+                start = time.perf_counter()
+                if replay is not None:   # frame k + 1 of the cache: its first is the initial state
+                    index = replay.indices[k + 1]
+                    shot.show(index, replay.get(index))
+                    shot.draw()
+                else:
+                    shot.frame()
+                picture = shot.display_image()
+                if timeline is not None:
+                    kept = time.perf_counter()
+                    timeline.add(shot.frame_index, shot.snapshot())
+                    shot.ms["timeline"] = 1e3 * (time.perf_counter() - kept)
+                frame_ms = 1e3 * (time.perf_counter() - start)  # the time the stages share out
+                records.append(dict(shot.record(), frame_ms=round(frame_ms, 3)))
+                writer.append(picture)
+                if exporter is not None:
+                    exporter.capture()
+        except SimulationError as err:
+            failure = err
+        finally:
+            writer.close()
             if exporter is not None:
-                exporter.capture()
-    except SimulationError:
+                exporter.close()
+    if failure is not None:
         if stats_path and records:
             write_stats(stats_path, shot, arch, seed, started, records)
         note(f"stopped after {len(records)} frames; {out} holds them.")
-        raise
-    finally:
-        writer.close()
-        if exporter is not None:
-            exporter.close()
+        raise failure
     if stats_path:
         write_stats(stats_path, shot, arch, seed, started, records)
     last = records[-1]
@@ -183,14 +206,45 @@ def cmd_render(args):
     check_output_file("--stats", args.stats)
     check_output_file("--export", args.export, ".npz")
     check_output_file("--export-usd", args.export_usd, (".usdc", ".usda", ".usd"))
+    check_output_file("--cache", args.cache, ".npz")
     if args.export_usd:
         check_usd()
     if args.export_glb:
         check_writable(os.path.join(args.export_glb, ""))
     check_writable(args.out)
     arch = init_taichi(args.arch, args.seed)
+    cache = None if args.cache is None else (args.cache, cache_meta(args, args.fps))
     return render_video(scene, res, args.frames, args.fps, args.out, args.stats, args.seed, arch,
-                        look_options(args), {"npz": args.export, "glb": args.export_glb, "usd": args.export_usd})
+                        look_options(args), {"npz": args.export, "glb": args.export_glb, "usd": args.export_usd},
+                        cache=cache)
+
+
+SCENE_OPTIONS = ("scene", "mesh", "map", "map_axis", "elements", "control", "dt")
+"""The options that make the scene (scene_from_args): a cache records them for its replay."""
+
+
+def cache_meta(args, fps) -> dict:
+    """What `run --replay` needs to build the cached shot's scene again."""
+    spec = {name: getattr(args, name) for name in SCENE_OPTIONS}
+    for name in ("mesh", "map"):
+        if spec[name] is not None:
+            spec[name] = os.path.abspath(spec[name])
+    return {"scene_options": spec, "seed": args.seed, "fps": fps}
+
+
+def open_replay(args):
+    """The cache `run --replay` names, with args' scene options and seed set from it."""
+    from ti_sim.timeline import CacheReader
+    try:
+        reader = CacheReader(args.replay)
+    except ValueError as err:
+        raise UsageError(f"--replay: {err}.") from None
+    if len(reader) < 2:
+        raise UsageError(f"--replay: {args.replay!r} holds no rendered frames.")
+    for name, value in reader.meta["scene_options"].items():
+        setattr(args, name, value)
+    args.seed = reader.meta["seed"]
+    return reader
 
 
 def look_options(args) -> dict:
@@ -236,6 +290,8 @@ def display_problem():
 
 
 def cmd_run(args):
+    replay = open_replay(args) if args.replay else None
+    fps = 30 if replay is None else replay.meta["fps"]
     scene = scene_from_args(args)
     res = parse_res(args.res)
     if args.screenshot:
@@ -247,7 +303,8 @@ def cmd_run(args):
         from app.window import WindowApp
         try:
             app = WindowApp(scene, res=res, seed=args.seed, headless=args.headless,
-                            look=look_options(args))
+                            look=look_options(args), replay=replay, fps=fps,
+                            timeline_mb=args.timeline_mb)
         except RuntimeError as err:  # GGUI raises RuntimeError when Vulkan cannot present
             problem = f"the window could not open ({str(err).splitlines()[0][:120]})"
         else:
@@ -262,8 +319,11 @@ def cmd_run(args):
     out = os.path.join("out", f"{scene.name}.mp4")
     note(f"{problem}: rendering {scene.name!r} to {out} instead.")
     check_writable(out)
-    return render_video(scene, res, args.frames or FALLBACK_FRAMES, 30, out, args.stats, args.seed,
-                        arch, look_options(args))
+    frames = args.frames or FALLBACK_FRAMES
+    if replay is not None:
+        frames = min(args.frames or len(replay), len(replay) - 1)
+    return render_video(scene, res, frames, fps, out, args.stats, args.seed, arch, look_options(args),
+                        replay=replay)
 
 
 def cmd_bench(args):
@@ -315,6 +375,12 @@ def build_parser():
     run.add_argument("--headless", action="store_true", help="GGUI without showing a window")
     run.add_argument("--stats", default=None,
                      help="on exit, write per-frame figures and the window's events as JSON here")
+    run.add_argument("--replay", default=None, metavar="CACHE.npz",
+                     help="play back a shot that `render --cache` wrote, without simulating it "
+                          "(its scene and seed come from the cache)")
+    run.add_argument("--timeline-mb", type=positive_int, default=None,
+                     help="memory for the timeline of recent frames you can scrub back to "
+                          "(default 2048 MB)")
 
     render = sub.add_parser("render", help="offscreen video: .mp4, .gif or a folder of PNGs")
     common(render)
@@ -326,6 +392,9 @@ def build_parser():
                         help="write element poses, debris, the break log and dust as .npz here")
     render.add_argument("--export-glb", default=None,
                         help="write the Voronoi pieces with their animation as <scene>.glb into this folder")
+    render.add_argument("--cache", default=None, metavar="CACHE.npz",
+                        help="write the shot's timeline (every frame's whole state) here, for "
+                             "`run --replay` to play back")
     render.add_argument("--export-usd", default=None,
                         help="write the shot as a USD stage (.usdc binary or .usda text): pieces, "
                              "debris instances, balls and dust, time-sampled")

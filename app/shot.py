@@ -35,10 +35,11 @@ def dust_look(lighting):
         ambient=DUST_LOOK.ambient * lighting.ambient / default.ambient)
 
 
-STAGE_NAMES = ("sim", "dust", "raster", "volume", "composite")
+STAGE_NAMES = ("sim", "dust", "raster", "volume", "composite", "timeline")
 """The stages of a frame, in order: the elements (and debris), the dust grid, the opaque
-drawing with its shadow maps, the dust's volume pass, and the composite into the displayed
-8-bit picture (the window: its image, overlay, HUD and present)."""
+drawing with its shadow maps, the dust's volume pass, the composite into the displayed
+8-bit picture (the window: its image, overlay, HUD and present), and the copy of the frame's
+state into the window's timeline or the render's --cache (0 when there is none)."""
 DEBRIS_TRIANGLES = 60_000
 """Room for debris pieces in the draw buffers (about 1,500 pieces of ~40 triangles)."""
 
@@ -124,6 +125,17 @@ class Shot:
         """A frame shown without simulating (paused): no substeps, no simulated time."""
         self.ms["sim"] = self.ms["dust"] = 0.0
         self.last_substeps, self.last_sim_dt = 0, 0.0
+
+    def snapshot(self) -> dict:
+        """This frame's whole simulated state (Simulation.snapshot), for a Timeline."""
+        return self.sim.snapshot()
+
+    def show(self, index: int, snapshot: dict):
+        """Go to recorded frame `index` without simulating: the state is restored, so the
+        next `step` goes on from there as the recorded run did."""
+        self.sim.restore(snapshot)
+        self.frame_index = index
+        self.hold()
 
     def draw(self):
         """Render the current state into `raster.image` (and `raster.depth`)."""

@@ -6,6 +6,11 @@ the overlays (brittleness, bond level, broken bonds by mode), P saves a screensh
 and stops recording an mp4 (both under out/), H shows the keys, Esc quits. GGUI reports no mouse-wheel
 events, so zoom is on the keyboard. Scenes with a brittleness map get a control panel: the
 mode, p0, pH, n, H and the impact speed, applied on reset without recompiling.
+
+The timeline panel keeps the last frames (ti_sim/timeline.py, as many as the memory budget
+holds): its slider, [ and ] scrub back and forth, "play" replays them at 1/4x to 2x, and
+Space resumes the simulation from the frame shown, dropping the frames that followed it.
+`run --replay` opens a cache written by `render --cache` in the same panel.
 """
 import os
 import sys
@@ -21,6 +26,7 @@ from ti_sim.config import ConfigError, SimulationError
 from app.shot import Shot
 from ti_render.output import FrameWriter
 from ti_render.overlay import Overlay
+from ti_sim.timeline import DEFAULT_BUDGET_MB, Timeline
 
 ORBIT_SPEED = 4.0  # radians per window width dragged
 ZOOM_STEP = 1.15
@@ -38,15 +44,26 @@ REBUILD_RANGES = {"youngs_modulus": (1e6, 5e8), "strength": (0.2, 5.0)}
 """Where P (screenshots) and V (recordings) write, relative to the working folder."""
 KEYS = (("left click", "throw a ball toward the cursor"), ("right drag", "orbit"),
         ("middle drag", "pan"), ("+ / -", "zoom"), ("Space", "pause / resume"),
-        ("N", "one frame while paused"), ("R", "reset"), ("C", "next camera preset"),
+        ("N", "one frame while paused"), ("[ / ]", "one recorded frame back / on"), ("R", "reset"),
+        ("C", "next camera preset"),
         ("1..9", "switch scene"),
         ("O", "next overlay"), ("P", "screenshot to out/"), ("V", "start / stop recording to out/"),
         ("H", "this help"), ("Esc", "quit"))
 
 
+REPLAY_SPEED_RANGE = (0.25, 2.0)
+"""Playback of recorded frames: from a quarter to twice the shot's frame rate."""
+
+
 class WindowApp:
-    def __init__(self, scene, res=(640, 360), seed=0, headless=False, look=None):
-        self.res, self.seed = res, seed
+    def __init__(self, scene, res=(640, 360), seed=0, headless=False, look=None, replay=None, fps=30,
+                 timeline_mb=None):
+        """replay: a ti_sim.timeline.CacheReader to play back instead of simulating; fps: the
+        shot's frame rate; timeline_mb: the timeline's memory budget (default DEFAULT_BUDGET_MB)."""
+        self.res, self.seed, self.frame_rate = res, seed, fps
+        self.timeline_mb = timeline_mb or DEFAULT_BUDGET_MB
+        self.replay = replay
+        self.replay_speed = 1.0
         self.window = ti.ui.Window(f"destruction - {scene.name}", res, vsync=False,
                                    show_window=not headless)
         self.canvas = self.window.get_canvas()
@@ -63,10 +80,12 @@ class WindowApp:
         self.draw_ms = 0.0    # last frame's wall time outside the simulation
         self.events = []      # (frame, event) for run --stats
         # panels as (x, y, width, height) in window fractions, y from the top
-        self.panels = [(0.01, 0.01, 0.6, 0.3), (0.74, 0.01, 0.25, 0.42), (0.74, 0.44, 0.25, 0.55)]
+        self.panels = [(0.01, 0.01, 0.6, 0.3), (0.01, 0.8, 0.6, 0.19), (0.74, 0.01, 0.25, 0.42),
+                       (0.74, 0.44, 0.25, 0.55)]
 
     def open_shot(self, scene):
-        self.shot = Shot(scene, res=self.res, seed=self.seed, **self.look)
+        self.shot = Shot(scene, res=self.res, seed=self.seed, fps=self.frame_rate, **self.look)
+        self.start_timeline()
         self.failure = None  # the SimulationError that stopped the run, until reset
         self.notice = None   # the last live change that was refused, as one sentence
         self.overlay = Overlay(self.shot)
@@ -88,7 +107,84 @@ class WindowApp:
     def switch_scene(self, index):
         names = list(SCENES)
         if index < len(names) and names[index] != self.shot.scene.name:
+            self.replay = None
             self.open_shot(SCENES[names[index]])
+
+    # ------------------------------------------------------------------ the timeline
+    def start_timeline(self):
+        """A replay shows the cache's first frame and plays it; a live shot records anew from
+        its current (reset) state. `cursor` is the recorded frame shown, None at the live head."""
+        self.playing, self.play_position = False, 0.0
+        if self.replay is not None:
+            self.timeline, self.cursor = self.replay, None
+            self.go_to(self.replay.first)
+            self.playing = True
+        else:
+            self.timeline, self.cursor = Timeline(self.timeline_mb), None
+            self.record_frame()
+
+    def record_frame(self):
+        """Keep the frame just simulated (timed as the frame's timeline stage)."""
+        start = time.perf_counter()
+        self.timeline.record(self.shot.frame_index, self.shot.snapshot())
+        self.shot.ms["timeline"] = 1e3 * (time.perf_counter() - start)
+
+    def go_to(self, index):
+        """Show recorded frame `index` (clamped to what the timeline holds), paused there."""
+        t = self.timeline
+        index = int(min(max(index, t.first), t.last))
+        if index != self.shot.frame_index or self.cursor is None:
+            self.shot.show(index, t.get(index))
+        self.cursor, self.play_position = index, float(index)
+        self.paused = True
+
+    def scrub(self, frames):
+        """[ and ]: one recorded frame back (-1) or on (+1) from the frame shown."""
+        self.playing = False
+        self.go_to((self.shot.frame_index if self.cursor is None else self.cursor) + frames)
+
+    def resume(self):
+        """Go on simulating from the frame shown: the recorded frames after it are dropped
+        (a replay becomes a live shot that starts at its frame)."""
+        if self.cursor is not None:
+            if self.timeline is self.replay:
+                self.replay, self.timeline = None, Timeline(self.timeline_mb)
+                self.record_frame()
+            else:
+                self.timeline.drop_after(self.cursor)
+        self.cursor, self.playing, self.paused = None, False, False
+
+    def play_step(self):
+        """Playback: on by replay_speed frames a displayed frame; it stops, paused, at the end."""
+        self.play_position += self.replay_speed
+        if self.play_position >= self.timeline.last:
+            self.playing = False
+            self.play_position = self.timeline.last
+        self.go_to(int(self.play_position))
+
+    def timeline_panel(self):
+        t = self.timeline
+        shown = self.shot.frame_index if self.cursor is None else self.cursor
+        with self.gui.sub_window("timeline", *self.panels[1]) as g:
+            if t is self.replay:
+                g.text(f"replay: {len(t)} frames ({(len(t) - 1) / self.frame_rate:.1f} s) from the cache")
+            else:
+                held = (len(t) - 1) / self.frame_rate
+                room = t.capacity / self.frame_rate
+                g.text(f"timeline: {held:.1f} s held of {room:.1f} s ({t.nbytes / 2 ** 20:.0f} of "
+                       f"{t.budget_bytes / 2 ** 20:.0f} MB, {t.frame_bytes / 2 ** 20:.1f} MB a frame)")
+            if t.last > t.first:
+                picked = g.slider_int("frame", shown, t.first, t.last)
+                if picked != shown:
+                    self.playing = False
+                    self.go_to(picked)
+            self.replay_speed = g.slider_float("replay speed", self.replay_speed, *REPLAY_SPEED_RANGE)
+            if g.button("pause replay" if self.playing else "play recorded frames"):
+                self.playing = not self.playing
+                if self.playing and (self.cursor is None or self.cursor >= t.last):
+                    self.go_to(t.first)   # from the start when at the end
+            if self.cursor is not None and g.button("resume simulating from here (Space)"):
+                self.resume()
 
     def handle_events(self):
         w = self.window
@@ -97,14 +193,21 @@ class WindowApp:
             if key == ti.ui.ESCAPE:
                 w.running = False
             elif key == ti.ui.SPACE:
-                self.paused = not self.paused
+                if self.cursor is not None:
+                    self.resume()
+                else:
+                    self.paused = not self.paused
                 self.log("pause" if self.paused else "resume")
             elif key in ("n", "N"):
-                self.step_once = True
+                if self.cursor is not None and self.cursor < self.timeline.last:
+                    self.scrub(1)
+                else:
+                    self.resume()
+                    self.paused, self.step_once = True, True
+            elif key in ("[", "]"):
+                self.scrub(-1 if key == "[" else 1)
             elif key in ("r", "R"):
-                self.shot.reset()
-                self.failure = None
-                self.log("reset")
+                self.reset()
             elif key in ("c", "C"):
                 self.cycle_camera()
             elif key in ("p", "P"):
@@ -123,6 +226,9 @@ class WindowApp:
                 self.switch_scene(int(key) - 1)
             elif key == ti.ui.LMB and not self.over_panel(w.get_cursor_pos()):
                 u, v = w.get_cursor_pos()
+                if self.cursor is not None:   # a ball thrown into a recorded frame starts a new future
+                    self.resume()
+                    self.paused = True
                 st = self.settings
                 self.shot.throw_from_camera(u, v, st["ball_speed"], st["ball_radius"], st["ball_density"])
                 self.log("throw")
@@ -136,6 +242,17 @@ class WindowApp:
                 distance = self.shot.camera.distance
                 self.shot.camera.pan(-du * distance, -dv * distance)
         self.drag_from = cursor if dragging else None
+
+    def reset(self):
+        """Back to t = 0: a live shot starts a new timeline; a replay goes to its first frame."""
+        if self.replay is not None:
+            self.playing = False
+            self.go_to(self.replay.first)
+        else:
+            self.shot.reset()
+            self.start_timeline()
+        self.failure = None
+        self.log("reset")
 
     def cycle_camera(self):
         presets = ("home", "front", "side", "back", "top")
@@ -210,6 +327,7 @@ class WindowApp:
                            twist_angle_limit=m.twist_angle_limit * k)
         self.look = dict(self.look, volume_method=st["volume"], volume_samples=st["samples"] or None)
         kept = dict(st)
+        self.replay = None
         self.open_shot(dataclasses.replace(scene, material=material,
                                            dust=replace(scene.dust, enabled=st["dust"]),
                                            crush=replace(scene.crush, enabled=st["debris"])))
@@ -267,7 +385,8 @@ class WindowApp:
             g.text(f"elements {s.elements_alive} ({s.elements_asleep} asleep)   bonds {s.bonds_intact} "
                    f"intact / {broken} broken")
             g.text(f"sim {ms['sim']:.1f} ms ({self.shot.last_substeps} substeps)  dust {ms['dust']:.1f}  "
-                   f"raster {ms['raster']:.1f}  volume {ms['volume']:.1f}  composite {ms['composite']:.1f} ms")
+                   f"raster {ms['raster']:.1f}  volume {ms['volume']:.1f}  composite {ms['composite']:.1f}  "
+                   f"timeline {ms['timeline']:.1f} ms")
             if s.elements_crushed or s.debris_alive:
                 g.text(f"crushed {s.elements_crushed}   debris {s.debris_alive}   dust {s.mass_dust:.2f} kg")
             g.text(f"overlay (O): {self.overlay.name}" + ("   REC" if self.recorder else ""))
@@ -278,12 +397,13 @@ class WindowApp:
                     g.text(f"{key:12s} {what}")
         if self.shot.control.brittleness is not None:
             self.control_panel()
+        self.timeline_panel()
         self.settings_panel()
 
     def control_panel(self):
         """Control mode and strengths; they take effect on reset (no recompile)."""
         c = self.controls
-        with self.gui.sub_window("control (applied on reset)", *self.panels[1]) as g:
+        with self.gui.sub_window("control (applied on reset)", *self.panels[2]) as g:
             modes = ("hierarchy", "flat", "none")
             if g.button(f"mode: {c['mode']}"):
                 c["mode"] = modes[(modes.index(c["mode"]) + 1) % len(modes)]
@@ -296,8 +416,8 @@ class WindowApp:
                 self.shot.set_control(c["mode"], c["p0"], c["pH"], c["exponent"], c["speed"],
                                       c["levels"])
                 self.overlay.set_levels(self.shot.control)   # new colours, same kernels
-                self.shot.reset()
-                self.failure = None
+                self.replay = None
+                self.reset()
 
     def loop(self, max_frames=None, screenshot=None, records=None):
         """Run until Esc (or max_frames); `records` (a list) collects each frame's figures
@@ -307,9 +427,13 @@ class WindowApp:
         while self.window.running:
             if not self.headless:
                 self.handle_events()
-            if not self.paused or self.step_once:
+            self.shot.ms["timeline"] = 0.0
+            if self.playing:
+                self.play_step()
+            elif self.cursor is None and (not self.paused or self.step_once):
                 try:
                     self.shot.step(max_substeps=self.substep_budget())
+                    self.record_frame()
                 except SimulationError as err:  # stop and say why; R resets
                     self.paused, self.failure = True, str(err)
                     self.log(f"stopped: {err}")

@@ -18,9 +18,6 @@ DEAD, AWAKE, ASLEEP = 0, 1, 2
 
 @ti.data_oriented
 class DebrisPool:
-    FIELDS = ("x", "v", "q", "spin", "size", "mass", "parent", "state", "still", "count", "overflow", "steps")
-    """Every field of the pool: its whole state."""
-
     def __init__(self, capacity: int):
         self.capacity = capacity
         self.x = ti.Vector.field(3, ti.f32, capacity)

@@ -29,6 +29,7 @@ import numpy as np
 import taichi as ti
 
 from .config import DustConfig
+from .fields import read_fields, write_fields
 from .dust_pressure import PressureProjection
 from .grid_sample import trilinear
 
@@ -274,6 +275,15 @@ class DustGrid(PressureProjection):
             self.mass_injected[None] = haze * self.cell_volume * math.prod(self.dims)
             self.deposit_count[None] = 1
         self.last_residual = 0.0
+
+    def snapshot(self) -> dict:
+        """Every field of the grid and its last residual, on the host."""
+        return {"fields": read_fields(self), "last_residual": self.last_residual}
+
+    def restore(self, snapshot: dict):
+        """Back to a `snapshot()`, bit for bit."""
+        write_fields(self, snapshot["fields"])
+        self.last_residual = snapshot["last_residual"]
 
     def mark_solids(self, world):
         """Mark cells whose centre lies inside an element's or an active projectile's sphere

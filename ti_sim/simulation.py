@@ -70,6 +70,19 @@ class Simulation:
             self.dust.clear()
         self.schedule.reset()
 
+    def snapshot(self) -> dict:
+        """Everything the next frames depend on, on the host: the world, the dust grid and the
+        schedule's place. `restore` returns to it, and the frames after it are then those of
+        the run it was taken from, bit for bit (ti_sim/timeline.py keeps these)."""
+        return {"world": self.world.snapshot(), "dust": None if self.dust is None else self.dust.snapshot(),
+                "schedule_next": self.schedule.next}
+
+    def restore(self, snapshot: dict):
+        self.world.restore(snapshot["world"])
+        if self.dust is not None:
+            self.dust.restore(snapshot["dust"])
+        self.schedule.next = snapshot["schedule_next"]
+
     def step_frame(self, frame_dt: float, max_substeps: int | None = None,
                    dt_max: float | None = None) -> FrameStep:
         """Advance by one display frame of `frame_dt` seconds, or by at most `max_substeps`

@@ -27,9 +27,11 @@ Fields (N elements, B bonds, P projectile slots; float32 unless said, SI units):
 Host-side clocks `time` (s) and `projectiles_used` travel with the snapshot.
 """
 import taichi as ti
-from taichi.lang.field import Field
 
 from . import bonds as bondlib
+from .fields import read_fields, write_fields
+
+LOG_FIELDS = ("log_bond", "log_mode", "log_time", "log_position")
 
 
 @ti.data_oriented
@@ -95,20 +97,17 @@ class State:
         self.time = 0.0
         self.projectiles_used = 0
 
-    def fields(self) -> dict:
-        """Every field of the state, by name."""
-        return {name: value for name, value in vars(self).items() if isinstance(value, Field)}
-
     def snapshot(self) -> dict:
-        """A copy of the whole state on the host (numpy arrays and the clocks)."""
-        out = {name: f.to_numpy() for name, f in self.fields().items()}
+        """A copy of the whole state on the host (numpy arrays, the break log up to its
+        count, and the clocks)."""
+        logged = min(int(self.log_count[None]), self.log_capacity)
+        out = read_fields(self, dict.fromkeys(LOG_FIELDS, logged))
         out["time"], out["projectiles_used"] = self.time, self.projectiles_used
         return out
 
     def restore(self, snapshot: dict):
         """Back to a `snapshot()` of this state, bit for bit."""
-        for name, f in self.fields().items():
-            f.from_numpy(snapshot[name])
+        write_fields(self, snapshot)
         self.time, self.projectiles_used = snapshot["time"], snapshot["projectiles_used"]
 
     @ti.kernel

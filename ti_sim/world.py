@@ -18,6 +18,7 @@ import numpy as np
 from . import bonds as bondlib
 from .config import CrushConfig, MaterialConfig, Projectile, SolverConfig
 from .debris import DebrisPool
+from .fields import fields_of, read_fields, write_fields
 from .guards import Guards
 from .integrator import Integrator
 from .model import Model
@@ -150,21 +151,28 @@ class World:
         self.substeps_unchecked = 0
 
     def snapshot(self) -> dict:
-        """The whole dynamic state (elements, bonds, projectiles, debris) on the host."""
-        out = {"state": self.state.snapshot(), "debris_clock": self.debris_clock}
+        """The whole dynamic state on the host: elements, bonds, projectiles, the neighbour
+        grid and lists, the guards, the live debris and the clocks; `restore` returns to it
+        bit for bit (the next substeps are those of the run it was taken from)."""
+        g = self.guards
+        out = {"state": self.state.snapshot(), "grid": read_fields(self.grid), "guards": read_fields(g),
+               "debris_clock": self.debris_clock, "substeps_unchecked": self.substeps_unchecked,
+               "energy_budget": g.energy_budget, "driven": g.driven}
         if self.crushing:
-            out["debris"] = {name: getattr(self.debris, name).to_numpy() for name in DebrisPool.FIELDS}
+            live = min(int(self.debris.count[None]), self.debris.capacity)
+            out["debris"] = read_fields(self.debris, {name: live for name, f in fields_of(self.debris).items()
+                                                      if f.shape})
         return out
 
     def restore(self, snapshot: dict):
-        """Back to a `snapshot()`; the neighbour lists are rebuilt in the next substep."""
+        """Back to a `snapshot()` of this world."""
         self.state.restore(snapshot["state"])
-        self.debris_clock = snapshot["debris_clock"]
+        write_fields(self.grid, snapshot["grid"])
+        write_fields(self.guards, snapshot["guards"])
         if self.crushing:
-            for name, value in snapshot["debris"].items():
-                getattr(self.debris, name).from_numpy(value)
-        self.grid.invalidate()
-        self.guards.energy_budget = None
+            write_fields(self.debris, snapshot["debris"])
+        self.debris_clock, self.substeps_unchecked = snapshot["debris_clock"], snapshot["substeps_unchecked"]
+        self.guards.energy_budget, self.guards.driven = snapshot["energy_budget"], snapshot["driven"]
 
     def settle(self, duration: float, damping_rate: float) -> dict:
         """Let the object come to rest under gravity (bonds unbreakable, heavy damping) and make
