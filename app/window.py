@@ -8,8 +8,9 @@ events, so zoom is on the keyboard. Scenes with a brittleness map get a control 
 mode, p0, pH, n, H and the impact speed, applied on reset without recompiling.
 
 The timeline panel keeps the last frames (ti_sim/timeline.py, as many as the memory budget
-holds): its slider, [ and ] scrub back and forth, "play" replays them at 1/4x to 2x, and
-Space resumes the simulation from the frame shown, dropping the frames that followed it.
+holds): its slider and the Left and Right arrows scrub back and forth (GGUI reports no [ or ]
+key events), "play" replays them at 1/4x to 2x, and Space resumes the simulation from the
+frame shown, dropping the frames that followed it.
 `run --replay` opens a cache written by `render --cache` in the same panel.
 """
 import os
@@ -44,7 +45,7 @@ REBUILD_RANGES = {"youngs_modulus": (1e6, 5e8), "strength": (0.2, 5.0)}
 """Where P (screenshots) and V (recordings) write, relative to the working folder."""
 KEYS = (("left click", "throw a ball toward the cursor"), ("right drag", "orbit"),
         ("middle drag", "pan"), ("+ / -", "zoom"), ("Space", "pause / resume"),
-        ("N", "one frame while paused"), ("[ / ]", "one recorded frame back / on"), ("R", "reset"),
+        ("N", "one frame while paused"), ("Left / Right", "one recorded frame back / on"), ("R", "reset"),
         ("C", "next camera preset"),
         ("1..9", "switch scene"),
         ("O", "next overlay"), ("P", "screenshot to out/"), ("V", "start / stop recording to out/"),
@@ -139,9 +140,10 @@ class WindowApp:
         self.paused = True
 
     def scrub(self, frames):
-        """[ and ]: one recorded frame back (-1) or on (+1) from the frame shown."""
+        """Left and Right: one recorded frame back (-1) or on (+1) from the frame shown."""
         self.playing = False
         self.go_to((self.shot.frame_index if self.cursor is None else self.cursor) + frames)
+        self.log(f"scrub {self.cursor}")
 
     def resume(self):
         """Go on simulating from the frame shown: the recorded frames after it are dropped
@@ -178,6 +180,7 @@ class WindowApp:
                 if picked != shown:
                     self.playing = False
                     self.go_to(picked)
+                    self.log(f"scrub {self.cursor}")
             self.replay_speed = g.slider_float("replay speed", self.replay_speed, *REPLAY_SPEED_RANGE)
             if g.button("pause replay" if self.playing else "play recorded frames"):
                 self.playing = not self.playing
@@ -204,8 +207,8 @@ class WindowApp:
                 else:
                     self.resume()
                     self.paused, self.step_once = True, True
-            elif key in ("[", "]"):
-                self.scrub(-1 if key == "[" else 1)
+            elif key in (ti.ui.LEFT, ti.ui.RIGHT):
+                self.scrub(-1 if key == ti.ui.LEFT else 1)
             elif key in ("r", "R"):
                 self.reset()
             elif key in ("c", "C"):

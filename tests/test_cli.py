@@ -23,7 +23,7 @@ MAIN = os.path.join(ROOT, "main.py")
 RES = (160, 90)
 RES_ARG = f"{RES[0]}x{RES[1]}"
 MODES = ("tension", "shear", "bending", "twist", "crush")
-STAGES = ("sim", "dust", "raster", "volume", "composite")
+STAGES = ("sim", "dust", "raster", "volume", "composite", "timeline")
 FRAME_KEYS = ("frame", "t", "substeps", "elements_alive", "bonds_intact", "bonds_broken",
               "kinetic_energy", "elastic_energy", "ms", "frame_ms")
 
@@ -83,16 +83,18 @@ dust, like `wall`) in test_export and test_crushing."""
 
 @pytest.fixture(scope="module", params=RENDERED_SCENES)
 def rendered(request, tmp_path_factory):
-    """One 3-frame headless render with --stats per scene, shared by the tests below."""
+    """One 3-frame headless render with --stats per scene, shared by the tests below; the
+    wall's also writes its --cache."""
     name = request.param
     folder = tmp_path_factory.mktemp(f"render_{name}")
-    out, stats = folder / f"{name}.mp4", folder / f"{name}.json"
+    out, stats, cache = folder / f"{name}.mp4", folder / f"{name}.json", folder / f"{name}_cache.npz"
     started = time.perf_counter()
     done = run_main("render", "--scene", name, "--frames", 3, "--res", RES_ARG,
-                    "--out", out, "--stats", stats)
+                    "--out", out, "--stats", stats, *(["--cache", cache] if name == "wall" else []))
     elapsed = time.perf_counter() - started
     assert done.returncode == 0, describe(done)
-    return {"name": name, "out": out, "stats": stats, "done": done, "seconds": elapsed}
+    return {"name": name, "out": out, "stats": stats, "done": done, "seconds": elapsed,
+            "cache": cache if name == "wall" else None}
 
 
 def test_render_writes_mp4(rendered):
@@ -153,9 +155,31 @@ def test_render_stats_follow_the_contract(rendered):
         assert ms["sim"] > 0 and ms["raster"] > 0 and ms["composite"] > 0, ms
         if rec.get("dust_grid_mass", 0.0) == 0.0:
             assert ms["dust"] == 0 and ms["volume"] == 0, f"no dust yet, yet dust stages timed: {ms}"
+        assert (ms["timeline"] > 0) == (rendered["cache"] is not None), f"--cache timed wrongly: {ms}"
         total = sum(ms.values())
         assert 0.9 * rec["frame_ms"] <= total <= rec["frame_ms"] + 1e-3, \
             f"stages sum to {total:.3f} ms of a {rec['frame_ms']:.3f} ms frame: {ms}"
+
+
+@pytest.mark.parametrize("rendered", ["wall"], indirect=True)
+def test_replay_of_the_cache_shows_the_rendered_frames_without_simulating(rendered, tmp_path):
+    """`run --replay` of the wall's `render --cache` (crushing and dust on), in the headless
+    window: every replayed frame has the rendered frame's figures, all but the timings, with
+    no substep simulated; the scene comes from the cache."""
+    stats, shot = tmp_path / "replay.json", tmp_path / "replay.png"
+    done = run_main("run", "--replay", rendered["cache"], "--headless", "--frames", 3, "--res", RES_ARG,
+                    "--stats", stats, "--screenshot", shot, cwd=tmp_path)
+    assert done.returncode == 0, describe(done)
+    doc = json.loads(stats.read_text())
+    assert doc["scene"] == "wall"
+    rendered_frames = json.loads(rendered["stats"].read_text())["frames"]
+    replayed = doc["frames"]
+    assert [r["frame"] for r in replayed] == [0, 1, 2], [r["frame"] for r in replayed]
+    for replay, original in zip(replayed, rendered_frames):
+        assert replay["substeps"] == 0 and replay["ms"]["sim"] == 0, replay
+        for key in set(original) - {"ms", "frame_ms", "substeps"}:
+            assert replay[key] == original[key], (replay["frame"], key, replay[key], original[key])
+    assert_not_blank(imageio.imread(shot), "replay screenshot")
 
 
 # ---------------------------------------------------------------------------- other outputs
@@ -242,8 +266,9 @@ def test_run_window_under_xvfb(xvfb, tmp_path):
 
 def test_window_input_under_xvfb(xvfb, tmp_path):
     """The real window driven by X events (xdotool): a click throws a ball, Space pauses and
-    the simulation holds, P writes a screenshot, Space resumes, R resets to t = 0 with no
-    projectiles, Esc quits; run --stats records the frames and the events."""
+    the simulation holds, Left three times goes back three recorded frames, P writes a
+    screenshot, Space resumes from the frame shown, R resets to t = 0 with no projectiles,
+    Esc quits; run --stats records the frames and the events."""
     if shutil.which("xdotool") is None:
         pytest.skip("xdotool is not installed")
     env = dict(os.environ, DISPLAY=xvfb)
@@ -272,6 +297,9 @@ def test_window_input_under_xvfb(xvfb, tmp_path):
         time.sleep(3)
         xdo("key", "--window", window, "space")
         time.sleep(3)
+        for _ in range(3):
+            xdo("key", "--window", window, "Left")
+            time.sleep(0.5)
         xdo("key", "--window", window, "p")
         time.sleep(1)
         xdo("key", "--window", window, "space")
@@ -286,13 +314,22 @@ def test_window_input_under_xvfb(xvfb, tmp_path):
     assert proc.returncode == 0, proc.stderr.read()
     doc = json.loads(stats.read_text())
     events = [e["event"].split()[0] for e in doc["events"]]
-    assert events == ["throw", "pause", "screenshot", "resume", "reset"], doc["events"]
+    assert events == ["throw", "pause", "scrub", "scrub", "scrub", "screenshot", "resume", "reset"], doc["events"]
     frames = doc["frames"]
     by_event = {e["event"].split()[0]: e["frame"] for e in doc["events"]}
     thrown = [f for f in frames if f["projectiles_thrown"] > 0]
     assert thrown, "no ball was thrown"
-    paused = [f for f in frames if f["paused"]]
-    assert len(paused) >= 2 and len({f["t"] for f in paused}) == 1, "the simulation ran while paused"
+    paused = [i for i, f in enumerate(frames) if f["paused"]]
+    times = [frames[i]["t"] for i in paused]
+    assert len(paused) >= 2 and paused == list(range(paused[0], paused[-1] + 1)), "pausing did not hold"
+    assert all(b <= a for a, b in zip(times, times[1:])), f"the simulation ran while paused: {times}"
+    live = {f["frame"]: f["t"] for f in frames[:paused[0]]}
+    shown = frames[paused[-1]]
+    assert shown["frame"] == frames[paused[0]]["frame"] - 3 and shown["t"] == live[shown["frame"]], \
+        f"three scrubs back should show the frame recorded three frames before the pause: {shown}"
+    resumed = frames[paused[-1] + 1]
+    assert resumed["frame"] == shown["frame"] + 1 and resumed["t"] > shown["t"], \
+        f"resuming should go on from the frame shown: {shown} then {resumed}"
     after_reset = frames[[i for i, f in enumerate(frames) if f["projectiles_thrown"] > 0][-1] + 1]
     assert after_reset["t"] < 0.05 and after_reset["projectiles_thrown"] == 0, after_reset
     assert sum(after_reset["bonds_broken"].values()) == 0
@@ -407,6 +444,9 @@ def _bad_inputs():
                      id="map-not-an-image"),
         pytest.param(["render", "--frames", "1", "--out", out, "--export", "{tmp}/x.txt"], id="export-not-npz"),
         pytest.param(["render", "--frames", "1", "--out", out, "--export-usd", "{tmp}/x.obj"], id="export-usd-not-usd"),
+        pytest.param(["render", "--frames", "1", "--out", out, "--cache", "{tmp}/x.zip"], id="cache-not-npz"),
+        pytest.param(["run", "--replay", "{tmp}/a_file", "--headless", "--frames", "1"], id="replay-not-a-cache"),
+        pytest.param(["run", "--replay", "{tmp}/missing.npz", "--headless", "--frames", "1"], id="replay-missing"),
         pytest.param(["render", "--frames", "1", "--out", out, "--export", "{tmp}/missing/x.npz"],
                      id="export-folder-missing"),
         pytest.param(["render", "--scene", "{tmp}/unknown_key.toml", "--frames", "1", "--out", out],

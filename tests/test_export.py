@@ -132,3 +132,57 @@ def test_usd_stage_holds_the_shot_as_the_npz_does(exported):
                        npz["projectile_position"][-1, 0], atol=1e-6)
     dust = UsdGeom.Points(stage.GetPrimAtPath("/Shot/Dust"))
     assert dust.GetPointsAttr().GetTimeSamples() == [f + 1.0 for f in npz["dust_frame"]]
+
+
+def test_scrubbing_back_and_resuming_repeats_the_run_bit_for_bit(exported, tmp_path):
+    """The pillar (debris and dust on) recorded frame by frame into a Timeline; going back to
+    a recorded frame (Shot.show) and simulating on gives the straight run's state, every
+    field of the elements, bonds, neighbour lists, debris, dust and clocks bit for bit, and
+    the same picture. The disk cache (render --cache, run --replay) holds the same frames,
+    and a timeline over its budget keeps the newest ones."""
+    from ti_sim.timeline import CacheReader, CacheWriter, Timeline, flatten, snapshot_bytes
+    shot = exported[0]
+    back_to = (shot.frame_index, shot.snapshot())   # the other tests read the fixture's state
+    timeline = Timeline()
+    timeline.record(shot.frame_index, shot.snapshot())
+    for _ in range(4):
+        shot.step()
+        timeline.record(shot.frame_index, shot.snapshot())
+    shot.draw()
+    straight_image = shot.raster.to_numpy_rgb8()
+    straight = flatten(timeline.get(timeline.last))
+    assert straight["world.debris.x"].shape[0] > 0 and shot.world.dust.has_dust()
+
+    k = timeline.first + 1
+    shot.show(k, timeline.get(k))
+    assert shot.frame_index == k and shot.last_substeps == 0
+    timeline.drop_after(k)
+    assert timeline.last == k
+    while shot.frame_index < back_to[0] + 4:
+        shot.step()
+        timeline.record(shot.frame_index, shot.snapshot())
+    resumed = flatten(timeline.get(timeline.last))
+    assert resumed.keys() == straight.keys()
+    differ = [key for key in straight if straight[key].tobytes() != resumed[key].tobytes()]
+    assert not differ, f"resumed run differs from the straight run in {differ}"
+    shot.draw()
+    assert np.array_equal(shot.raster.to_numpy_rgb8(), straight_image)
+
+    path = tmp_path / "cache.npz"
+    writer = CacheWriter(str(path), {"scene_options": {}, "seed": 0, "fps": shot.fps})
+    for index in timeline.frames:
+        writer.add(index, timeline.get(index))
+    writer.close()
+    reader = CacheReader(str(path))
+    assert reader.indices == list(timeline.frames)
+    for index in (reader.first, reader.last):
+        on_disk, in_memory = flatten(reader.get(index)), flatten(timeline.get(index))
+        assert on_disk.keys() == in_memory.keys()
+        assert all(on_disk[key].tobytes() == in_memory[key].tobytes() for key in on_disk)
+
+    frame_mb = snapshot_bytes(timeline.get(timeline.last)) / 2 ** 20
+    small = Timeline(budget_mb=2.5 * frame_mb)
+    for index in timeline.frames:
+        small.record(index, timeline.get(index))
+    assert list(small.frames) == list(timeline.frames)[-2:] and small.nbytes <= small.budget_bytes
+    shot.show(*back_to)
