@@ -171,10 +171,9 @@ class WindowApp:
             if t is self.replay:
                 g.text(f"replay: {len(t)} frames ({(len(t) - 1) / self.frame_rate:.1f} s) from the cache")
             else:
-                held = (len(t) - 1) / self.frame_rate
-                room = t.capacity / self.frame_rate
-                g.text(f"timeline: {held:.1f} s held of {room:.1f} s ({t.nbytes / 2 ** 20:.0f} of "
-                       f"{t.budget_bytes / 2 ** 20:.0f} MB, {t.frame_bytes / 2 ** 20:.1f} MB a frame)")
+                g.text(f"timeline: {t.seconds:.2f} s held of {t.capacity_seconds:.2f} s "
+                       f"({len(t)} of {t.capacity} frames, {t.nbytes / 2 ** 20:.0f} of "
+                       f"{t.budget_bytes / 2 ** 20:.0f} MB)")
             if t.last > t.first:
                 picked = g.slider_int("frame", shown, t.first, t.last)
                 if picked != shown:

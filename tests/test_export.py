@@ -148,6 +148,7 @@ def test_scrubbing_back_and_resuming_repeats_the_run_bit_for_bit(exported, tmp_p
     for _ in range(4):
         shot.step()
         timeline.record(shot.frame_index, shot.snapshot())
+    assert timeline.seconds == pytest.approx(4 / shot.fps) and timeline.capacity > 100
     shot.draw()
     straight_image = shot.raster.to_numpy_rgb8()
     straight = flatten(timeline.get(timeline.last))

@@ -59,7 +59,7 @@ def write_usd(path: str, exporter):
     starts = np.searchsorted(tri_owner[order], np.arange(len(rest) + 1))
     colors = Vt.Vec3fArray([Gf.Vec3f(*shot.scene.surface_color), Gf.Vec3f(*shot.scene.crack_color)])
     UsdGeom.Scope.Define(stage, "/Shot/Pieces")
-    mesh_path = {}
+    mesh_path, tracks = {}, []
     for i in range(len(rest)):
         rows = order[starts[i]:starts[i + 1]]
         if len(rows) == 0:
@@ -68,10 +68,8 @@ def write_usd(path: str, exporter):
         xform = UsdGeom.Xform.Define(stage, f"/Shot/Pieces/piece_{i}")
         translate, orient = xform.AddTranslateOp(), xform.AddOrientOp()
         moving = np.ptp(positions[:, i], axis=0).max() > 0 or np.ptp(rotations[:, i], axis=0).max() > 0
-        if moving:
-            for k, code in enumerate(codes):
-                translate.Set(Gf.Vec3d(*positions[k, i]), code)
-                orient.Set(Gf.Quatf(*rotations[k, i]), code)
+        if moving:   # authored below, in one change block
+            tracks.append((translate.GetAttr().GetPath(), orient.GetAttr().GetPath(), i))
         else:
             translate.Set(Gf.Vec3d(*positions[0, i]))
             orient.Set(Gf.Quatf(*rotations[0, i]))
@@ -91,6 +89,12 @@ def write_usd(path: str, exporter):
         color.Set(colors)
         color.SetIndices(Vt.IntArray.FromNumpy(crack[rows].astype(np.int32)))
         mesh_path[i] = mesh.GetPath()
+    layer = stage.GetRootLayer()
+    with Sdf.ChangeBlock():   # time samples straight into the layer: many times faster than Set
+        for translate_path, orient_path, i in tracks:
+            for k, code in enumerate(codes):
+                layer.SetTimeSample(translate_path, code, Gf.Vec3d(*positions[k, i]))
+                layer.SetTimeSample(orient_path, code, Gf.Quatf(*rotations[k, i]))
 
     # ---------------------------------------------------------------- debris
     offsets = np.asarray(exporter.debris_offset, np.int64)

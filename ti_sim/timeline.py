@@ -89,6 +89,18 @@ class Timeline:
         """Frames the budget holds at the current mean frame size."""
         return int(self.budget_bytes // self.frame_bytes) if self.frames else 0
 
+    @property
+    def seconds(self) -> float:
+        """Simulated seconds from the first frame held to the last."""
+        if len(self.frames) < 2:
+            return 0.0
+        return self.frames[self.last]["world"]["state"]["time"] - self.frames[self.first]["world"]["state"]["time"]
+
+    @property
+    def capacity_seconds(self) -> float:
+        """Simulated seconds the budget holds at the current seconds and bytes per frame."""
+        return self.seconds / (len(self.frames) - 1) * self.capacity if len(self.frames) > 1 else 0.0
+
     def record(self, index: int, snapshot: dict):
         """Keep `snapshot` as frame `index`; frames after it (a future that was left by
         scrubbing back and resuming) are dropped, then the oldest ones past the budget."""
