@@ -20,6 +20,8 @@ own summaries). The rows:
   `ms_spread`;
 - `scenes`: one row a scene: the stages it enables, the bytes of fields each part allocates,
   the kernels launched by stage and the median ms per frame of each stage;
+- `export`: `format`, `mb` (the file's size), `write_ms` with `ms_spread`, and for the
+  cache the per-frame `per_frame_snapshot_ms` and `per_frame_write_ms` with their spreads;
 - `accuracy`, `dust`, `debris`, `stress`: rows as the suite defines them, each with `knob`,
   `value`, `ms` and `error`, plus `error_measure` naming what the error is (`default: true`
   on a knob's configured default where the suite sweeps one).
