@@ -59,6 +59,12 @@ def gpu_plan(gpus: dict) -> tuple[list[str], str]:
     return ["cpu"], "no CUDA or Vulkan device"
 
 
+def resolve_arch(arch: str) -> str:
+    """The backend `auto` and `gpu` stand for on this machine (the first of gpu_plan), others
+    as they are: what a benchmark hands its workers, which may run an older revision."""
+    return gpu_plan(probe_gpus())[0][0] if arch in ("auto", "gpu") else arch
+
+
 chosen = ""
 """Which backend the last init_taichi started and why, as one line ("backend: cpu (...)");
 the command line prints it once the scene is built, so that bad input stays one sentence."""

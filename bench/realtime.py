@@ -17,6 +17,7 @@ import statistics
 import subprocess
 import tempfile
 
+from app.backend import resolve_arch
 from bench import machine_name, note
 from bench import worker as workers
 from bench.report import RESULTS, now, pyplot, save_figure, write_results
@@ -70,7 +71,7 @@ def summarise(runs: list[dict], label: str) -> dict:
 
 
 def run(args) -> int:
-    arch = getattr(args, "arch", "cpu")
+    arch = resolve_arch(getattr(args, "arch", "cpu"))
     repeats = max(1, min(int(getattr(args, "repeats", 2) or 2), 5))
     frames = int(getattr(args, "frames", None) or FRAMES)
     rev = getattr(args, "baseline", None)

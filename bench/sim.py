@@ -21,6 +21,7 @@ import sys
 import tempfile
 import time
 
+from app.backend import resolve_arch
 from bench import machine_name, note
 from bench import worker as workers
 from bench.report import RESULTS, now, print_header, pyplot, revision, save_figure, spread, write_results
@@ -286,7 +287,7 @@ def measure_startup(arch: str) -> dict:
 def run(args) -> int:
     sizes = parse_sizes(getattr(args, "sizes", "1000,4000,16000,64000"))
     repeats = int(getattr(args, "repeats", 5))
-    arch = getattr(args, "arch", "cpu")
+    arch = resolve_arch(getattr(args, "arch", "cpu"))
     when = now()
     configs, failures = [], []
     measured_at = revision()

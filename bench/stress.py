@@ -40,7 +40,7 @@ import time
 from bench import machine_name, note
 from bench import worker as workers
 from bench.report import RESULTS, now, revision, spread, write_results
-from app.backend import init_taichi
+from app.backend import init_taichi, resolve_arch
 from bench.stress_cases import (ENERGY_MARGIN, SOAK_FRAMES, SOAK_RESET_EVERY, SOAK_RSS_LIMIT_MB,
                                 SOAK_SAMPLE_EVERY, SOAK_SUBSTEPS, SOAK_THROW_EVERY, STABLE_BOX,
                                 STABLE_SPACING, VIOLENT, box_packing, cli_zero_thickness,
@@ -127,7 +127,7 @@ def soak_frames(args) -> int:
 
 
 def run(args) -> int:
-    arch = getattr(args, "arch", "cpu")
+    arch = resolve_arch(getattr(args, "arch", "cpu"))
     if arch not in ("cpu", "cuda", "vulkan", "gpu"):
         arch = "cpu"
     frames = soak_frames(args)
