@@ -115,7 +115,7 @@ class WindowApp:
     def start_timeline(self):
         """A replay shows the cache's first frame and plays it; a live shot records anew from
         its current (reset) state. `cursor` is the recorded frame shown, None at the live head."""
-        self.playing, self.play_position = False, 0.0
+        self.playing, self.play_position, self.play_clock = False, 0.0, None
         if self.replay is not None:
             self.timeline, self.cursor = self.replay, None
             self.go_to(self.replay.first)
@@ -136,7 +136,7 @@ class WindowApp:
         index = int(min(max(index, t.first), t.last))
         if index != self.shot.frame_index or self.cursor is None:
             self.shot.show(index, t.get(index))
-        self.cursor, self.play_position = index, float(index)
+        self.cursor, self.play_position, self.play_clock = index, float(index), None
         self.paused = True
 
     def scrub(self, frames):
@@ -157,12 +157,19 @@ class WindowApp:
         self.cursor, self.playing, self.paused = None, False, False
 
     def play_step(self):
-        """Playback: on by replay_speed frames a displayed frame; it stops, paused, at the end."""
-        self.play_position += self.replay_speed
+        """Playback at replay_speed times the shot's frame rate by the wall clock, but at most
+        replay_speed recorded frames a displayed frame: a display slower than the frame rate
+        shows every frame, slowed down, rather than skipping; it stops, paused, at the end."""
+        now = time.perf_counter()
+        elapsed = now - self.play_clock if self.play_clock is not None else 1.0 / self.frame_rate
+        self.play_clock = now
+        self.play_position += self.replay_speed * min(self.frame_rate * elapsed, 1.0)
         if self.play_position >= self.timeline.last:
             self.playing = False
             self.play_position = self.timeline.last
-        self.go_to(int(self.play_position))
+        position = self.play_position
+        self.go_to(int(position + 1e-9))
+        self.play_position, self.play_clock = position, now   # go_to starts them from the frame shown
 
     def timeline_panel(self):
         t = self.timeline

@@ -164,18 +164,21 @@ def test_render_stats_follow_the_contract(rendered):
 @pytest.mark.parametrize("rendered", ["wall"], indirect=True)
 def test_replay_of_the_cache_shows_the_rendered_frames_without_simulating(rendered, tmp_path):
     """`run --replay` of the wall's `render --cache` (crushing and dust on), in the headless
-    window: every replayed frame has the rendered frame's figures, all but the timings, with
-    no substep simulated; the scene comes from the cache."""
+    window: it plays the recorded frames in order (at most one a displayed frame at 1x), each
+    with the rendered frame's figures, all but the timings, and no substep simulated; the
+    scene comes from the cache."""
     stats, shot = tmp_path / "replay.json", tmp_path / "replay.png"
-    done = run_main("run", "--replay", rendered["cache"], "--headless", "--frames", 3, "--res", RES_ARG,
+    done = run_main("run", "--replay", rendered["cache"], "--headless", "--frames", 8, "--res", RES_ARG,
                     "--stats", stats, "--screenshot", shot, cwd=tmp_path)
     assert done.returncode == 0, describe(done)
     doc = json.loads(stats.read_text())
     assert doc["scene"] == "wall"
-    rendered_frames = json.loads(rendered["stats"].read_text())["frames"]
-    replayed = doc["frames"]
-    assert [r["frame"] for r in replayed] == [0, 1, 2], [r["frame"] for r in replayed]
-    for replay, original in zip(replayed, rendered_frames):
+    rendered_frames = {r["frame"]: r for r in json.loads(rendered["stats"].read_text())["frames"]}
+    shown = [r["frame"] for r in doc["frames"]]
+    assert shown == sorted(shown) and shown[0] == 0 and len(set(shown)) >= 2, f"frames played: {shown}"
+    assert all(b - a <= 1 for a, b in zip(shown, shown[1:])), f"a frame was skipped at 1x: {shown}"
+    for replay in doc["frames"]:
+        original = rendered_frames[replay["frame"]]
         assert replay["substeps"] == 0 and replay["ms"]["sim"] == 0, replay
         for key in set(original) - {"ms", "frame_ms", "substeps"}:
             assert replay[key] == original[key], (replay["frame"], key, replay[key], original[key])
