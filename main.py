@@ -328,6 +328,8 @@ def cmd_run(args):
 
 def cmd_bench(args):
     from bench import run_suite
+    if args.res is not None:
+        args.res = parse_res(args.res)
     if args.suite not in ("sim", "realtime", "scenes", "stress"):  # these run their measurements in subprocesses
         init_taichi(args.arch)
         announce_backend()
@@ -406,7 +408,9 @@ def build_parser():
     bench.add_argument("--arch", default=default_arch(), choices=ARCHS,
                        help="Taichi backend, as for run and render (default auto)")
     bench.add_argument("--sizes", default="1000,4000,16000,64000", help="element counts")
-    bench.add_argument("--repeats", type=positive_int, default=5)
+    bench.add_argument("--repeats", type=positive_int, default=None,
+                       help="repetitions of each measurement (each suite has a default)")
+    bench.add_argument("--res", default=None, help="render: image size WIDTHxHEIGHT (default 640x360)")
     bench.add_argument("--frames", type=positive_int, default=None,
                        help="frames to time (realtime) or soak (stress); each suite has a default")
     bench.add_argument("--baseline", default=None, metavar="REV",

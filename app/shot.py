@@ -40,13 +40,17 @@ STAGE_NAMES = ("sim", "dust", "raster", "volume", "composite", "timeline")
 drawing with its shadow maps, the dust's volume pass, the composite into the displayed
 8-bit picture (the window: its image, overlay, HUD and present), and the copy of the frame's
 state into the window's timeline or the render's --cache (0 when there is none)."""
+SUN_SHADOW_RES = 1024
+"""Side of the sun's shadow map, texels (times Shot's shadow_scale)."""
 DEBRIS_TRIANGLES = 60_000
 """Room for debris pieces in the draw buffers (about 1,500 pieces of ~40 triangles)."""
 
 
 class Shot:
     def __init__(self, scene, res=(640, 360), seed=0, fps=30, ssaa=1, volume_method="hull",
-                 volume_samples=None, camera="home"):
+                 volume_samples=None, camera="home", shadow_scale=1.0):
+        """ssaa: 2 renders at twice the resolution and averages; shadow_scale multiplies the
+        side of the sun's and the spotlight's shadow maps; volume_samples: see VolumeRenderer."""
         self.scene, self.res, self.seed, self.fps = scene, tuple(res), seed, fps
         self.sim = build_simulation(scene, seed=seed)
         self.packing, self.world, self.control = self.sim.packing, self.sim.world, self.sim.control
@@ -54,11 +58,13 @@ class Shot:
                                       debris_triangles=DEBRIS_TRIANGLES if self.world.crushing else 0)
         self.raster = Rasterizer(self.res, max_vertices=self.fragments.capacity_vertices,
                                  max_triangles=self.fragments.capacity_triangles,
-                                 max_spheres=self.world.n_projectiles, ssaa=ssaa)
+                                 max_spheres=self.world.n_projectiles, ssaa=ssaa,
+                                 shadow_res=int(round(SUN_SHADOW_RES * shadow_scale)))
         self.raster.set_material_colors(surface=scene.surface_color, crack=scene.crack_color)
         self.lighting = lit = scene.lighting
         self.raster.set_lighting(lit)
-        self.spotlight = None if lit.spot is None else Spotlight.of(lit.spot)
+        self.spotlight = None if lit.spot is None else Spotlight.of(
+            dataclasses.replace(lit.spot, shadow_res=int(round(lit.spot.shadow_res * shadow_scale))))
         lo, hi = self.packing.positions.min(0), self.packing.positions.max(0)
         centre = 0.5 * (lo + hi)
         centre[1] = 0.5 * hi[1]

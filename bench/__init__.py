@@ -9,7 +9,7 @@ module imports nothing heavy.
 import os
 import sys
 
-SUITES = ("sim", "dust", "debris", "volume", "control", "accuracy", "fracture", "realtime", "stress", "scenes", "export")
+SUITES = ("sim", "dust", "debris", "volume", "control", "accuracy", "fracture", "realtime", "stress", "scenes", "export", "render")
 
 
 def run_suite(name: str, args) -> int:

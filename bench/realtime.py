@@ -72,7 +72,7 @@ def summarise(runs: list[dict], label: str) -> dict:
 
 def run(args) -> int:
     arch = resolve_arch(getattr(args, "arch", "cpu"))
-    repeats = max(1, min(int(getattr(args, "repeats", 2) or 2), 5))
+    repeats = max(1, min(int(getattr(args, "repeats", None) or 5), 5))
     frames = int(getattr(args, "frames", None) or FRAMES)
     rev = getattr(args, "baseline", None)
     if not os.environ.get("DISPLAY"):

@@ -286,7 +286,7 @@ def measure_startup(arch: str) -> dict:
 
 def run(args) -> int:
     sizes = parse_sizes(getattr(args, "sizes", "1000,4000,16000,64000"))
-    repeats = int(getattr(args, "repeats", 5))
+    repeats = int(getattr(args, "repeats", None) or 5)
     arch = resolve_arch(getattr(args, "arch", "cpu"))
     when = now()
     configs, failures = [], []

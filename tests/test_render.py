@@ -228,3 +228,23 @@ def test_intact_bonds_weld_pieces_without_seams(fresh):
         f"{int(open_.sum())} of {len(pairs)} shared interior vertices split apart (worst {gap.max():.3g} m)")
     assert abs(deformed_cov - rest_cov) <= 2, \
         f"coverage changed from {rest_cov} to {deformed_cov} px: background shows through a seam?"
+
+
+def test_bench_render_error_measures_match_their_closed_forms():
+    """bench render's image errors (bench/render.py): a uniform offset of one 8-bit step is an
+    rmse and a worst-tile rmse of 1/255 and no flicker; one 8x8 tile off by 16 steps in a
+    64x64 image is an rmse of 16/255/8 and a tile rmse of 16/255; an error that flips sign
+    from frame to frame by one step flickers by 2/255."""
+    from bench.render import image_errors
+    reference = [np.full((64, 64, 3), 100, np.uint8) for _ in range(3)]
+    offset = [r + np.uint8(1) for r in reference]
+    e = image_errors(offset, reference)
+    assert e["rmse"] == pytest.approx(1 / 255) and e["tile_rmse"] == pytest.approx(1 / 255)
+    assert e["flicker"] == pytest.approx(0.0, abs=1e-12)
+    tile = [r.copy() for r in reference]
+    for t in tile:
+        t[8:16, 24:32] += 16
+    e = image_errors(tile, reference)
+    assert e["rmse"] == pytest.approx(16 / 255 / 8) and e["tile_rmse"] == pytest.approx(16 / 255)
+    flip = [reference[0] + np.uint8(1), reference[1] - np.uint8(1), reference[2] + np.uint8(1)]
+    assert image_errors(flip, reference)["flicker"] == pytest.approx(2 / 255)
