@@ -161,13 +161,10 @@ class WindowApp:
         replay_speed recorded frames a displayed frame: a display slower than the frame rate
         shows every frame, slowed down, rather than skipping; it stops, paused, at the end."""
         now = time.perf_counter()
-        elapsed = now - self.play_clock if self.play_clock is not None else 1.0 / self.frame_rate
-        self.play_clock = now
-        self.play_position += self.replay_speed * min(self.frame_rate * elapsed, 1.0)
-        if self.play_position >= self.timeline.last:
-            self.playing = False
-            self.play_position = self.timeline.last
-        position = self.play_position
+        elapsed = 1.0 / self.frame_rate if self.play_clock is None else now - self.play_clock
+        step = self.replay_speed * min(self.frame_rate * elapsed, 1.0)
+        position = min(self.play_position + step, self.timeline.last)
+        self.playing = position < self.timeline.last
         self.go_to(int(position + 1e-9))
         self.play_position, self.play_clock = position, now   # go_to starts them from the frame shown
 

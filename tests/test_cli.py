@@ -326,13 +326,14 @@ def test_window_input_under_xvfb(xvfb, tmp_path):
     times = [frames[i]["t"] for i in paused]
     assert len(paused) >= 2 and paused == list(range(paused[0], paused[-1] + 1)), "pausing did not hold"
     assert all(b <= a for a, b in zip(times, times[1:])), f"the simulation ran while paused: {times}"
+    # the events give the frame shown after each scrub (the keys may arrive in one frame)
+    pause_index = by_event["pause"]
+    scrubbed = [int(e["event"].split()[1]) for e in doc["events"] if e["event"].startswith("scrub")]
+    assert scrubbed == [pause_index - 1, pause_index - 2, pause_index - 3], (pause_index, scrubbed)
     live = {f["frame"]: f["t"] for f in frames[:paused[0]]}
-    shown = frames[paused[-1]]
-    assert shown["frame"] == frames[paused[0]]["frame"] - 3 and shown["t"] == live[shown["frame"]], \
-        f"three scrubs back should show the frame recorded three frames before the pause: {shown}"
-    resumed = frames[paused[-1] + 1]
-    assert resumed["frame"] == shown["frame"] + 1 and resumed["t"] > shown["t"], \
-        f"resuming should go on from the frame shown: {shown} then {resumed}"
+    resumed = frames[paused[-1] + 1]   # its record numbers frames from 0: frame index - 1
+    assert resumed["frame"] == scrubbed[-1] and resumed["t"] > live[scrubbed[-1] - 1], \
+        f"resuming should go on from frame {scrubbed[-1]} (t = {live[scrubbed[-1] - 1]}): {resumed}"
     after_reset = frames[[i for i, f in enumerate(frames) if f["projectiles_thrown"] > 0][-1] + 1]
     assert after_reset["t"] < 0.05 and after_reset["projectiles_thrown"] == 0, after_reset
     assert sum(after_reset["bonds_broken"].values()) == 0
