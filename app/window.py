@@ -81,7 +81,7 @@ class WindowApp:
         self.draw_ms = 0.0    # last frame's wall time outside the simulation
         self.events = []      # (frame, event) for run --stats
         # panels as (x, y, width, height) in window fractions, y from the top
-        self.panels = [(0.01, 0.01, 0.6, 0.3), (0.01, 0.8, 0.6, 0.19), (0.74, 0.01, 0.25, 0.42),
+        self.panels = [(0.01, 0.01, 0.6, 0.3), (0.01, 0.70, 0.6, 0.29), (0.74, 0.01, 0.25, 0.42),
                        (0.74, 0.44, 0.25, 0.55)]
 
     def open_shot(self, scene):
