@@ -15,7 +15,8 @@ maps of twice the side, 4x the volume samples per ray), on the 8-bit display ima
   constant bias does not flicker).
 THRESHOLD is 8-bit quantisation noise, 1/255/sqrt(12): a setting whose rmse is below it
 differs from the reference by less than rounding to 8 bits does.
-Results: bench/results/render.json and render.png (time against rmse, the default marked).
+Results: bench/results/render.json and render.png (time against rmse, the default marked);
+another --res writes render_WxH.json and .png.
 """
 import math
 import statistics
@@ -123,8 +124,9 @@ def run(args) -> int:
            "res": f"{res[0]}x{res[1]}", "first_frame": FIRST_FRAME, "frames": FLICKER_FRAMES,
            "repeats": repeats, "threshold_rmse": THRESHOLD, "reference": REFERENCE, "dust_step_ms": dust_ms,
            "rows": rows}
-    note(f"bench render: wrote {write_results('render', doc)}")
-    plot(rows, f"{RESULTS}/render.png")
+    name = "render" if res == (640, 360) else f"render_{res[0]}x{res[1]}"   # the default size keeps the plain name
+    note(f"bench render: wrote {write_results(name, doc)}")
+    plot(rows, f"{RESULTS}/{name}.png")
     return 0
 
 
