@@ -29,8 +29,8 @@ import numpy as np
 import taichi as ti
 
 from .config import DustConfig
-from .fields import read_fields, write_fields
 from .dust_pressure import PressureProjection
+from .fields import read_fields, write_fields
 from .grid_sample import trilinear
 
 f32, i32 = ti.f32, ti.i32

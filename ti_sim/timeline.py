@@ -17,12 +17,13 @@ import zipfile
 import numpy as np
 
 DEFAULT_BUDGET_MB = 2048
-"""Memory the window's timeline may hold (the wall: about 9 MB a frame, 7 s at 30 fps)."""
+"""Memory the window's timeline may hold (the wall: 8.4 MB a frame, 243 frames, 8 s at 30 fps)."""
 CACHE_VERSION = 1
 SCALAR = "#"
 
 
 def snapshot_bytes(snapshot) -> int:
+    """Bytes a snapshot holds in memory (its arrays; 8 for each host scalar)."""
     if isinstance(snapshot, dict):
         return sum(snapshot_bytes(v) for v in snapshot.values())
     return snapshot.nbytes if isinstance(snapshot, np.ndarray) else 8
@@ -67,9 +68,6 @@ class Timeline:
 
     def __len__(self):
         return len(self.frames)
-
-    def __contains__(self, index):
-        return index in self.frames
 
     @property
     def first(self):
@@ -116,10 +114,6 @@ class Timeline:
             _, old = self.frames.popitem()
             self.nbytes -= snapshot_bytes(old)
 
-    def clear(self):
-        self.frames.clear()
-        self.nbytes = 0
-
     def get(self, index: int) -> dict:
         return self.frames[index]
 
@@ -165,9 +159,6 @@ class CacheReader:
 
     def __len__(self):
         return len(self.indices)
-
-    def __contains__(self, index):
-        return index in self.members
 
     @property
     def first(self):
