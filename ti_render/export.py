@@ -32,6 +32,23 @@ from ti_sim.cache import written_atomically
 DUST_EVERY = 10
 
 
+def piece_meshes(packing):
+    """Each Voronoi piece's own mesh, in its element's frame: yields (element, points (V, 3)
+    float32 relative to the element's rest centre, triangles (T, 3) into those points, and the
+    rows of packing.piece_triangles they are); pieces without triangles are skipped."""
+    rest = packing.positions.astype(np.float32)
+    verts = packing.piece_vertices.astype(np.float32)
+    tris = packing.piece_triangles.astype(np.int64)
+    tri_owner = packing.piece_vertex_element.astype(np.int64)[tris[:, 0]]
+    order = np.argsort(tri_owner, kind="stable")
+    starts = np.searchsorted(tri_owner[order], np.arange(len(rest) + 1))
+    for i in range(len(rest)):
+        rows = order[starts[i]:starts[i + 1]]
+        if len(rows):
+            used, local = np.unique(tris[rows], return_inverse=True)
+            yield i, verts[used] - rest[i], local.reshape(-1, 3), rows
+
+
 class Exporter:
     def __init__(self, shot, npz_path=None, glb_dir=None, usd_path=None, dust_every=DUST_EVERY):
         self.shot, self.npz_path, self.glb_dir, self.usd_path = shot, npz_path, glb_dir, usd_path
@@ -114,11 +131,6 @@ class Exporter:
     def write_glb(self, path):
         """glTF 2.0 binary: a node and a mesh per piece, one translation and one rotation
         channel per node (linear; glTF quaternions are x, y, z, w)."""
-        packing = self.shot.packing
-        rest = packing.positions.astype(np.float32)
-        verts = packing.piece_vertices.astype(np.float32)
-        owner = packing.piece_vertex_element.astype(np.int64)
-        tris = packing.piece_triangles.astype(np.int64)
         times = np.asarray(self.frames["time"], np.float32)
         positions = np.stack(self.frames["position"])            # (F, N, 3)
         rotations = np.stack(self.frames["rotation"])[..., [1, 2, 3, 0]]   # (F, N, 4) xyzw
@@ -145,15 +157,7 @@ class Exporter:
         FLOAT, UINT = 5126, 5125
         meshes, nodes, samplers, channels = [], [], [], []
         time_acc = add(times, FLOAT, "SCALAR", bounds=True)
-        tri_owner = owner[tris[:, 0]]
-        order = np.argsort(tri_owner, kind="stable")
-        starts = np.searchsorted(tri_owner[order], np.arange(len(rest) + 1))
-        for i in range(len(rest)):
-            own = tris[order[starts[i]:starts[i + 1]]]
-            if len(own) == 0:
-                continue
-            used, local = np.unique(own, return_inverse=True)
-            pos = verts[used] - rest[i]
+        for i, pos, local, _ in piece_meshes(self.shot.packing):
             p_acc = add(pos, FLOAT, "VEC3", target=34962, bounds=True)
             i_acc = add(local.astype(np.uint32).reshape(-1), UINT, "SCALAR", target=34963)
             meshes.append({"primitives": [{"attributes": {"POSITION": p_acc}, "indices": i_acc}]})

@@ -29,6 +29,7 @@ def write_usd(path: str, exporter):
     """Write the frames `exporter` (ti_render.export.Exporter) captured as a USD stage."""
     from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 
+    from ti_render.export import piece_meshes
     from ti_sim.cache import written_atomically
     shot, frames = exporter.shot, exporter.frames
     packing = shot.packing
@@ -46,25 +47,14 @@ def write_usd(path: str, exporter):
     root.GetPrim().SetCustomDataByKey("scene", shot.scene.name)
 
     # ---------------------------------------------------------------- pieces
-    rest = packing.positions.astype(np.float64)
-    verts = packing.piece_vertices.astype(np.float64)
-    owner = packing.piece_vertex_element.astype(np.int64)
-    tris = packing.piece_triangles.astype(np.int64)
     crack = packing.piece_triangle_neighbor.astype(np.int64) >= 0   # interior faces
     positions = np.stack(frames["position"]).astype(np.float64)      # (F, N, 3)
     rotations = np.stack(frames["rotation"]).astype(np.float64)      # (F, N, 4) w, x, y, z
     alive = np.stack(frames["alive"])                                 # (F, N)
-    tri_owner = owner[tris[:, 0]]
-    order = np.argsort(tri_owner, kind="stable")
-    starts = np.searchsorted(tri_owner[order], np.arange(len(rest) + 1))
     colors = Vt.Vec3fArray([Gf.Vec3f(*shot.scene.surface_color), Gf.Vec3f(*shot.scene.crack_color)])
     UsdGeom.Scope.Define(stage, "/Shot/Pieces")
     mesh_path, tracks = {}, []
-    for i in range(len(rest)):
-        rows = order[starts[i]:starts[i + 1]]
-        if len(rows) == 0:
-            continue
-        used, local = np.unique(tris[rows], return_inverse=True)
+    for i, points, local, rows in piece_meshes(packing):
         xform = UsdGeom.Xform.Define(stage, f"/Shot/Pieces/piece_{i}")
         translate, orient = xform.AddTranslateOp(), xform.AddOrientOp()
         moving = np.ptp(positions[:, i], axis=0).max() > 0 or np.ptp(rotations[:, i], axis=0).max() > 0
@@ -79,7 +69,6 @@ def write_usd(path: str, exporter):
             visibility.Set(UsdGeom.Tokens.inherited, codes[0])
             visibility.Set(UsdGeom.Tokens.invisible, codes[gone[0]])
         mesh = UsdGeom.Mesh.Define(stage, f"/Shot/Pieces/piece_{i}/mesh")
-        points = (verts[used] - rest[i]).astype(np.float32)
         mesh.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(points))
         mesh.CreateExtentAttr(Vt.Vec3fArray.FromNumpy(np.stack([points.min(0), points.max(0)])))
         mesh.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(len(rows), 3, np.int32)))
