@@ -164,11 +164,10 @@ def render_video(scene, res, frames, fps, out, stats_path, seed, arch, look, exp
 
 
 def announce_backend():
-    """Say once, on stderr, which backend runs and why (after the scene is built: bad input
-    stays one sentence)."""
+    """Say on stderr which backend runs and why (called once the scene is built, so that bad
+    input stays one sentence)."""
     if backend.chosen:
         note(backend.chosen)
-        backend.chosen = ""
 
 
 def write_stats(path, shot, arch, seed, started, records, **extra):

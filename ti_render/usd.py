@@ -50,24 +50,25 @@ def write_usd(path: str, exporter):
     crack = packing.piece_triangle_neighbor.astype(np.int64) >= 0   # interior faces
     positions = np.stack(frames["position"]).astype(np.float64)      # (F, N, 3)
     rotations = np.stack(frames["rotation"]).astype(np.float64)      # (F, N, 4) w, x, y, z
+    moving = (np.ptp(positions, axis=0).max(1) > 0) | (np.ptp(rotations, axis=0).max(1) > 0)   # (N,)
     alive = np.stack(frames["alive"])                                 # (F, N)
+    crushed = alive.min(0) == 0
+    crushed_at = np.argmax(alive == 0, axis=0)                         # the first frame it is gone
     colors = Vt.Vec3fArray([Gf.Vec3f(*shot.scene.surface_color), Gf.Vec3f(*shot.scene.crack_color)])
     UsdGeom.Scope.Define(stage, "/Shot/Pieces")
     mesh_path, tracks = {}, []
     for i, points, local, rows in piece_meshes(packing):
         xform = UsdGeom.Xform.Define(stage, f"/Shot/Pieces/piece_{i}")
         translate, orient = xform.AddTranslateOp(), xform.AddOrientOp()
-        moving = np.ptp(positions[:, i], axis=0).max() > 0 or np.ptp(rotations[:, i], axis=0).max() > 0
-        if moving:   # authored below, in one change block
+        if moving[i]:   # authored below, in one change block
             tracks.append((translate.GetAttr().GetPath(), orient.GetAttr().GetPath(), i))
         else:
             translate.Set(Gf.Vec3d(*positions[0, i]))
             orient.Set(Gf.Quatf(*rotations[0, i]))
-        gone = np.flatnonzero(alive[:, i] == 0)
-        if len(gone):
+        if crushed[i]:
             visibility = xform.CreateVisibilityAttr()
             visibility.Set(UsdGeom.Tokens.inherited, codes[0])
-            visibility.Set(UsdGeom.Tokens.invisible, codes[gone[0]])
+            visibility.Set(UsdGeom.Tokens.invisible, codes[crushed_at[i]])
         mesh = UsdGeom.Mesh.Define(stage, f"/Shot/Pieces/piece_{i}/mesh")
         mesh.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(points))
         mesh.CreateExtentAttr(Vt.Vec3fArray.FromNumpy(np.stack([points.min(0), points.max(0)])))
@@ -132,12 +133,13 @@ def write_usd(path: str, exporter):
         density_var = UsdGeom.PrimvarsAPI(points).CreatePrimvar("density", Sdf.ValueTypeNames.FloatArray,
                                                                 UsdGeom.Tokens.vertex)
         lower, h = np.asarray(dust.lower, np.float64), float(dust.h)
+        points_attr, widths_attr = points.CreatePointsAttr(), points.CreateWidthsAttr()
         for frame, density in zip(exporter.dust_frame, exporter.dust_density):
             cells = np.argwhere(density > DUST_THRESHOLD)
             centres = (lower + (cells + 0.5) * h).astype(np.float32)
             code = codes[frame]
-            points.CreatePointsAttr().Set(Vt.Vec3fArray.FromNumpy(centres), code)
-            points.CreateWidthsAttr().Set(Vt.FloatArray.FromNumpy(np.full(len(cells), h, np.float32)), code)
+            points_attr.Set(Vt.Vec3fArray.FromNumpy(centres), code)
+            widths_attr.Set(Vt.FloatArray.FromNumpy(np.full(len(cells), h, np.float32)), code)
             density_var.Set(Vt.FloatArray.FromNumpy(density[tuple(cells.T)].astype(np.float32)), code)
     with written_atomically(path) as temp:   # the format follows the extension, .usdc or .usda
         if not stage.GetRootLayer().Export(temp):
