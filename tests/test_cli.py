@@ -267,6 +267,25 @@ def test_run_window_under_xvfb(xvfb, tmp_path):
     assert_not_blank(image, "window screenshot")
 
 
+def screenshot_frame(path):
+    """The frame index a window screenshot's name ends with (scene_stamp_frame.png)."""
+    return int(path.stem.rsplit("_", 1)[1])
+
+
+def wait_for_screenshot(folder, accept, press=None, timeout=180):
+    """The frame index of the first screenshot under `folder` that `accept`s it, waiting for
+    the window to write one (calling `press` each second to ask for another)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if press is not None:
+            press()
+        time.sleep(1)
+        found = [screenshot_frame(p) for p in folder.glob("*.png")]
+        if any(accept(index) for index in found):
+            return max(found)
+    raise AssertionError(f"the window wrote no screenshot in {timeout} s")
+
+
 def test_window_input_under_xvfb(xvfb, tmp_path):
     """The real window driven by X events (xdotool): a click throws a ball, Space pauses and
     the simulation holds, Left three times goes back three recorded frames, P writes a
@@ -303,10 +322,13 @@ def test_window_input_under_xvfb(xvfb, tmp_path):
         for _ in range(3):
             xdo("key", "--window", window, "Left")
             time.sleep(0.5)
+        # A slow frame (the first scrub compiles the copy kernels) takes every key pressed
+        # meanwhile in one batch; the screenshots' frame numbers show how far the window got.
         xdo("key", "--window", window, "p")
-        time.sleep(1)
+        shown = wait_for_screenshot(tmp_path / "out", lambda index: True)
         xdo("key", "--window", window, "space")
-        time.sleep(2)
+        wait_for_screenshot(tmp_path / "out", lambda index: index > shown,
+                            press=lambda: xdo("key", "--window", window, "p"))
         xdo("key", "--window", window, "r")
         time.sleep(3)
         xdo("key", "--window", window, "Escape")
@@ -317,7 +339,8 @@ def test_window_input_under_xvfb(xvfb, tmp_path):
     assert proc.returncode == 0, proc.stderr.read()
     doc = json.loads(stats.read_text())
     events = [e["event"].split()[0] for e in doc["events"]]
-    assert events == ["throw", "pause", "scrub", "scrub", "scrub", "screenshot", "resume", "reset"], doc["events"]
+    assert events[:7] == ["throw", "pause", "scrub", "scrub", "scrub", "screenshot", "resume"], doc["events"]
+    assert events[-1] == "reset" and set(events[7:-1]) == {"screenshot"}, doc["events"]
     frames = doc["frames"]
     by_event = {e["event"].split()[0]: e["frame"] for e in doc["events"]}
     thrown = [f for f in frames if f["projectiles_thrown"] > 0]
@@ -338,8 +361,8 @@ def test_window_input_under_xvfb(xvfb, tmp_path):
     assert after_reset["t"] < 0.05 and after_reset["projectiles_thrown"] == 0, after_reset
     assert sum(after_reset["bonds_broken"].values()) == 0
     assert by_event["pause"] >= by_event["throw"]
-    shots = list((tmp_path / "out").glob("drop_*.png"))
-    assert len(shots) == 1, shots
+    shots = sorted((tmp_path / "out").glob("drop_*.png"), key=screenshot_frame)
+    assert len(shots) == events.count("screenshot"), shots
     image = imageio.imread(shots[0])
     assert_image_size(image, what="P screenshot")
     assert_not_blank(image, "P screenshot")
