@@ -25,6 +25,37 @@ and draw as fast (4 interleaved pairs of 12 frames at 320x180: sim median 880 ms
 against 906 [796, 960], raster 31.2 ms against 30.7)."""
 
 
+def lighten_kernel_frontend():
+    """Make Taichi's Python front end (run for every kernel in every process, even when the
+    offline cache holds the compiled kernel, since the cache key is the front end's output)
+    stop redoing work whose result it throws away:
+    - for every AST node it formats a caret diagram of the source for error messages (70k
+      nodes in one `drop` render, through textwrap); a node's position becomes its file,
+      line, function and source line, which errors and warnings still name;
+    - it reads, detabs and dedents a function's source again at every call site of the
+      function; that source is read once per function.
+    A warm one-frame `render --scene drop` takes 8.3 s instead of 13.3 (2 pairs, this 2-core
+    CPU); the compiled kernels are the same (the offline cache hits as before)."""
+    import functools
+    import textwrap
+    import types
+    from taichi.lang import kernel_impl
+    from taichi.lang.ast import ast_transformer_utils
+    context = ast_transformer_utils.ASTTransformerContext
+    if getattr(context, "lightened", False):
+        return
+
+    def position(self, node):
+        return (f'File "{self.file}", line {node.lineno + self.lineno_offset}, in '
+                f'{self.func.func.__name__}:\n{self.src[node.lineno - 1].strip()}\n')
+
+    context.get_pos_info, context.lightened = position, True
+    once = functools.lru_cache(maxsize=None)
+    kernel_impl.getsourcelines = once(kernel_impl.getsourcelines)
+    kernel_impl.getsourcefile = once(kernel_impl.getsourcefile)
+    kernel_impl.textwrap = types.SimpleNamespace(fill=once(textwrap.fill), dedent=once(textwrap.dedent))
+
+
 class BackendError(Exception):
     """The requested backend is absent; the message is one sentence."""
 
@@ -84,6 +115,7 @@ def init_taichi(arch: str = "cpu", seed: int = 0, keep_running: bool = False, **
         return name if name in ARCHS else "cpu"
     if arch not in ARCHS:
         raise BackendError(f"unknown backend {arch!r}; use one of {', '.join(ARCHS)}.")
+    lighten_kernel_frontend()
     options = dict(COMPILE_OPTIONS, random_seed=seed, **extra)
     if "TI_LOG_LEVEL" not in os.environ and "log_level" not in options:  # else the environment sets it
         options["log_level"] = ti.ERROR
