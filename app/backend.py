@@ -13,11 +13,14 @@ import sys
 ARCHS = ("auto", "cpu", "vulkan", "cuda", "gpu")
 ARCH_ENV = "DESTRUCTION_ARCH"
 
-COMPILE_OPTIONS = dict(offline_cache=True, cfg_optimization=False)
-"""How every process compiles its kernels. Kernels go to Taichi's offline cache, and its
-control-flow-graph optimisation pass is skipped: a cold 3-frame render of the wall takes 37 s
-instead of 62 s, and substeps and drawing run no slower (interleaved bench sim and bench
-realtime runs agree within 1-4%)."""
+COMPILE_OPTIONS = dict(offline_cache=True, offline_cache_max_size_of_files=2 ** 30, cfg_optimization=False)
+"""How every process compiles its kernels. Kernels go to Taichi's offline cache, which may
+hold 1 GiB: at Taichi's default of 100 MB, a process that leaves it fuller deletes a quarter
+of it, and the six scenes with their renderers and the test suite's worlds fill about that
+much, so they would keep compiling each other's kernels again. Its control-flow-graph
+optimisation pass is skipped: a cold 3-frame render of the wall takes 37 s instead of 62 s,
+and substeps and drawing run no slower (interleaved bench sim and bench realtime runs agree
+within 1-4%)."""
 CPU_COMPILE_OPTIONS = dict(advanced_optimization=False)
 """On the CPU, Taichi's own IR optimisations are skipped too (LLVM optimises the same loops
 again): a cold 3-frame render of the wall takes 29 s instead of 40 s, and wall frames simulate
