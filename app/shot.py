@@ -48,9 +48,10 @@ DEBRIS_TRIANGLES = 60_000
 
 class Shot:
     def __init__(self, scene, res=(640, 360), seed=0, fps=30, ssaa=1, volume_method="hull",
-                 volume_samples=None, camera="home", shadow_scale=1.0):
+                 volume_samples=None, camera="home", shadow_scale=1.0, volume_downsample=None):
         """ssaa: 2 renders at twice the resolution and averages; shadow_scale multiplies the
-        side of the sun's and the spotlight's shadow maps; volume_samples: see VolumeRenderer."""
+        side of the sun's and the spotlight's shadow maps; volume_samples: see VolumeRenderer;
+        volume_downsample: VolumeConfig.downsample (None: the dust look's own)."""
         self.scene, self.res, self.seed, self.fps = scene, tuple(res), seed, fps
         self.sim = build_simulation(scene, seed=seed)
         self.packing, self.world, self.control = self.sim.packing, self.sim.world, self.sim.control
@@ -73,8 +74,10 @@ class Shot:
         self.camera = self.camera_preset(camera)
         self.volume = None
         if self.world.dust is not None:
-            self.volume = VolumeRenderer(self.res, self.world.dust, method=volume_method,
-                                         config=dust_look(lit))
+            look = dust_look(lit)
+            if volume_downsample is not None:
+                look = dataclasses.replace(look, downsample=int(volume_downsample))
+            self.volume = VolumeRenderer(self.res, self.world.dust, method=volume_method, config=look)
         self.volume_samples = volume_samples
         self._volumes = {}   # renderers built by set_volume, by method
         self.frame_index = 0

@@ -12,7 +12,9 @@ maps of twice the side, 4x the volume samples per ray), on the 8-bit display ima
 - rmse: over every pixel and channel of every kept frame;
 - tile_rmse: the worst 8x8 tile of any frame (a local artefact that the mean hides);
 - flicker: the RMSE of the error's change from one frame to the next (temporal noise; a
-  constant bias does not flicker).
+  constant bias does not flicker);
+- rmse_vs_default, tile_rmse_vs_default: the same against the default's pictures, i.e. the
+  error the setting alone adds or removes.
 THRESHOLD is 8-bit quantisation noise, 1/255/sqrt(12): a setting whose rmse is below it
 differs from the reference by less than rounding to 8 bits does.
 Results: bench/results/render.json and render.png (time against rmse, the default marked);
@@ -31,12 +33,14 @@ SCENES = ("wall", "spotlight", "pillar")
 FIRST_FRAME = 15           # wall and pillar: the ball has struck, dust and debris are out
 FLICKER_FRAMES = 3
 THRESHOLD = 1.0 / 255.0 / math.sqrt(12.0)
-DEFAULT = {"ssaa": 1, "shadow_scale": 1.0, "volume_scale": 1.0}
-REFERENCE = {"ssaa": 2, "shadow_scale": 2.0, "volume_scale": 4.0}
+DEFAULT = {"ssaa": 1, "shadow_scale": 1.0, "volume_scale": 1.0, "volume_downsample": 1}
+REFERENCE = {"ssaa": 2, "shadow_scale": 2.0, "volume_scale": 4.0, "volume_downsample": 1}
 SETTINGS = (
     ("default", DEFAULT),
     ("volume samples x0.5", dict(DEFAULT, volume_scale=0.5)),
     ("volume samples x2", dict(DEFAULT, volume_scale=2.0)),
+    ("volume 1 ray/2x2 px", dict(DEFAULT, volume_downsample=2)),
+    ("volume 1 ray/4x4 px", dict(DEFAULT, volume_downsample=4)),
     ("shadow maps x0.5", dict(DEFAULT, shadow_scale=0.5)),
     ("shadow maps x2", dict(DEFAULT, shadow_scale=2.0)),
     ("ssaa 2x2", dict(DEFAULT, ssaa=2)),
@@ -61,7 +65,8 @@ def image_errors(frames, reference) -> dict:
 def draw_states(scene, states, res, setting, repeats):
     """The pictures of `states` drawn with `setting`, and the per-frame stage times (ms)."""
     from app.shot import Shot
-    shot = Shot(scene, res=res, ssaa=setting["ssaa"], shadow_scale=setting["shadow_scale"])
+    shot = Shot(scene, res=res, ssaa=setting["ssaa"], shadow_scale=setting["shadow_scale"],
+                volume_downsample=setting["volume_downsample"])
     if shot.volume is not None and setting["volume_scale"] != 1.0:
         default_samples = shot.volume.grid_diagonal() / (shot.volume.config.target_step * shot.world.dust.h)
         shot.volume_samples = max(1, int(round(default_samples * setting["volume_scale"])))
@@ -108,16 +113,19 @@ def run(args) -> int:
                    "ms_spread": [min(stages["frame"]), max(stages["frame"])],
                    **{f"ms_{stage}": statistics.median(stages[stage]) for stage in ("raster", "volume", "composite")},
                    **image_errors(pictures, reference), "default": label == "default"}
+            added = image_errors(pictures, drawn["default"][0])   # what the setting alone changes
+            row["rmse_vs_default"], row["tile_rmse_vs_default"] = added["rmse"], added["tile_rmse"]
             row["below_threshold"] = row["rmse"] < THRESHOLD
             rows.append(row)
             note(f"bench render: {name} {label}: {row['ms']:.1f} ms, rmse {row['rmse']:.2e}")
     print_header(f"{'scene':<10} {'setting':<20} {'ms':>7} {'spread':>15} {'raster':>7} {'volume':>7} "
-                 f"{'comp':>6} {'rmse':>9} {'tile':>9} {'flicker':>9}")
+                 f"{'comp':>6} {'rmse':>9} {'tile':>9} {'flicker':>9} {'vs default':>10} {'its tile':>9}")
     for r in rows:
         print(f"{r['scene']:<10} {r['setting']:<20} {fmt(r['ms'], '.1f'):>7} "
               f"{'[' + fmt(r['ms_spread'][0], '.1f') + ', ' + fmt(r['ms_spread'][1], '.1f') + ']':>15} "
               f"{fmt(r['ms_raster'], '.1f'):>7} {fmt(r['ms_volume'], '.1f'):>7} {fmt(r['ms_composite'], '.1f'):>6} "
-              f"{fmt(r['rmse'], '.2e'):>9} {fmt(r['tile_rmse'], '.2e'):>9} {fmt(r['flicker'], '.2e'):>9}")
+              f"{fmt(r['rmse'], '.2e'):>9} {fmt(r['tile_rmse'], '.2e'):>9} {fmt(r['flicker'], '.2e'):>9} "
+              f"{fmt(r['rmse_vs_default'], '.2e'):>10} {fmt(r['tile_rmse_vs_default'], '.2e'):>9}")
     print(f"threshold (8-bit quantisation noise): rmse {THRESHOLD:.2e}; dust step per frame (simulation, "
           f"not drawn): " + ", ".join(f"{k} {v:.1f} ms" for k, v in dust_ms.items()))
     doc = {"suite": "render", "machine": machine_name(), "arch": arch, "when": now(), "revision": revision(),

@@ -192,3 +192,30 @@ def test_light_sweep_matches_closed_form(arch, light):
     print(f"light {light}: (max, mean) error by stride {errors}")
     assert errors[default][0] < 0.02 and errors[default][1] < 0.002, errors
     assert errors[1][1] > errors[default][1] > errors[16][1], errors
+
+
+def test_downsampled_march_matches_full_and_keeps_silhouettes(cpu):
+    """VolumeConfig.downsample = 2: one ray per 2x2 pixels, upsampled by depth. On a smooth
+    blob the pixels match the full-resolution march to within the bilinear interpolation
+    error (max 0.011 here); an opaque board in front of the dust over the left half keeps
+    every one of its pixels dust-free (T = 1 exactly, no bleeding across the silhouette),
+    the pixels beside it march their own rays, and about a quarter of the rays are marched."""
+    grid, cam, centre, s, rho0 = gaussian_setup()
+    res = (64, 48)
+    depth = np.full(res, INF_DEPTH, np.float32)
+    depth[:29] = 2.0                       # the board, 2 m in front of the eye: before the grid
+    out = {}
+    for factor in (1, 2):
+        raster = fake_raster(res, depth=depth)
+        vol = VolumeRenderer(res, grid, config=VolumeConfig(downsample=factor))
+        vol.render(cam, raster, samples=256)
+        out[factor] = vol.transmittance.to_numpy(), vol.counters()["pixels_marched"]
+    (full, marched_full), (half, marched_half) = out[1], out[2]
+    assert np.all(half[:29] == 1.0) and np.all(full[:29] == 1.0)
+    open_side = full[29:] < 0.999
+    assert open_side.sum() > 200, "the blob should show beside the board"
+    err = np.abs(half[29:] - full[29:])
+    assert err.max() < 0.03 and float(np.sqrt(np.mean(err ** 2))) < 0.01, (err.max(), np.sqrt(np.mean(err ** 2)))
+    # a ray per block, plus the pixels of the two columns beside the board's edge, which
+    # march their own rays because the blocks around them see the board
+    assert marched_half <= marched_full / 4 + 2 * res[1], (marched_half, marched_full)

@@ -84,6 +84,15 @@ class VolumeConfig:
     """A brick is empty when its max density (after density_scale) is at most this."""
     min_transmittance: float = 0.01
     """Early ray termination."""
+    downsample: int = 1
+    """Hull marcher only: one ray per downsample x downsample block of pixels, through the
+    block's centre and clipped at the nearest opaque depth in it; each pixel then blends the
+    four rays around it bilinearly when their depths are all within `upsample_tolerance` of
+    its own, and otherwise takes the one nearest its depth (so dust does not bleed across a
+    silhouette). 1 marches every pixel (bench render measures 2)."""
+    upsample_tolerance: float = 0.05
+    """Relative view-depth difference under which a block's ray counts as seeing the same
+    surface as a pixel (downsample > 1)."""
     light_stride: int = 4
     """Slices each cell marches towards the key light before it reads the transmittance
     swept there (bilinearly): 1 is fastest but blurs the dust's self-shadow most; each
@@ -151,6 +160,14 @@ class VolumeRenderer:
         w, h = self.res
         self.transmittance = ti.field(f32, (w, h))
         self.radiance = ti.Vector.field(3, f32, (w, h))
+        self.downsample = int(self.config.downsample)
+        if self.downsample < 1:
+            raise ValueError(f"downsample must be a whole number >= 1, got {self.config.downsample!r}")
+        if self.downsample > 1:   # the block rays: transmittance, radiance and clip depth
+            blocks = (-(-w // self.downsample), -(-h // self.downsample))
+            self.block_transmittance = ti.field(f32, blocks)
+            self.block_radiance = ti.Vector.field(3, f32, blocks)
+            self.block_depth = ti.field(f32, blocks)
         self.brick_max = ti.field(f32, self.nbricks)
         self.brick_occupied = ti.field(i32, self.nbricks)
         self.light_transmittance = ti.field(f32, self.dims)
@@ -342,98 +359,170 @@ class VolumeRenderer:
         bg = srgb_to_linear(image[px, py])
         image[px, py] = linear_to_srgb(bg * T + L)
 
-    @ti.kernel
-    def _march_hull(self, image: ti.template(), depth: ti.template(), eye: vec3, fwd: vec3,
-                    right: vec3, up: vec3, tan_x: f32, tan_y: f32, l: vec3, target: f32,
-                    jitter: i32, frame: i32, spot: ti.template()):
-        B = ti.static(self.brick)
+    @ti.func
+    def _march_ray(self, eye, d, l, t_enter, t_exit, target, u, spot: ti.template()):
+        """(T, L, samples) of the dust along eye + t d for t in [t_enter, t_exit] under the key
+        light from l: a DDA over the bricks, each run of occupied bricks sampled in equal
+        steps of at most `target` at offset u in (0, 1) of a step."""
         bw = ti.static(self.brick * self.h)
-        h = ti.static(self.h)
         sig = ti.static(self.config.extinction)
         t_min = ti.static(self.config.min_transmittance)
         nb = ivec3(ti.static(self.nbricks[0]), ti.static(self.nbricks[1]),
                    ti.static(self.nbricks[2]))
+        T = 1.0
+        L = vec3(0.0)
+        count = 0
+        cos_theta = d.dot(l)
+        p = eye + d * (t_enter + 1e-5 * bw)
+        cell = ti.math.clamp(ti.cast(ti.floor((p - self._lower()) / bw), i32), 0, nb - 1)
+        step = ivec3(0)
+        t_max = vec3(BIG)
+        t_delta = vec3(BIG)
+        for a in ti.static(range(3)):
+            if d[a] > 1e-12:
+                step[a] = 1
+                t_max[a] = (self._lower()[a] + (cell[a] + 1) * bw - eye[a]) / d[a]
+                t_delta[a] = bw / d[a]
+            elif d[a] < -1e-12:
+                step[a] = -1
+                t_max[a] = (self._lower()[a] + cell[a] * bw - eye[a]) / d[a]
+                t_delta[a] = -bw / d[a]
+        t = t_enter
+        run_start = -1.0
+        force_last = False
+        while True:
+            t_next = ti.min(ti.min(t_max[0], t_max[1]), t_max[2])
+            last = t_next >= t_exit or force_last
+            if last:
+                t_next = t_exit
+            occ = self.brick_occupied[cell] != 0
+            if occ and run_start < 0.0:
+                run_start = t
+            if run_start >= 0.0 and ((not occ) or last):
+                seg_end = t_next if occ else t
+                length = seg_end - run_start
+                if length > 0.0:
+                    n = ti.max(1, ti.cast(ti.ceil(length / target - 1e-4), i32))
+                    ds = length / n
+                    k = 0
+                    while k < n and T >= t_min:
+                        q = eye + d * (run_start + (k + u) * ds)
+                        rho = self._density(q)
+                        count += 1
+                        if rho > 0.0:
+                            a_ = 1.0 - ti.exp(-sig * rho * ds)
+                            L += T * a_ * self._source(q, cos_theta, d, spot)
+                            T *= 1.0 - a_
+                        k += 1
+                run_start = -1.0
+            if last or T < t_min:
+                break
+            # advance to the next brick
+            t = t_next
+            axis = 0
+            if t_max[1] < t_max[axis]:
+                axis = 1
+            if t_max[2] < t_max[axis]:
+                axis = 2
+            cell[axis] += step[axis]
+            t_max[axis] += t_delta[axis]
+            if cell[axis] < 0 or cell[axis] >= nb[axis]:
+                # left the brick grid before t_exit (round-off): last piece
+                cell[axis] -= step[axis]
+                force_last = True
+        return T, L, count
+
+    @ti.func
+    def _hull_span(self, eye, d, ray_len, z):
+        """[t_enter, t_exit] of the ray in the hull's box, clipped at opaque view depth z."""
+        B = ti.static(self.brick)
+        h = ti.static(self.h)
         lo_b = self.hull_lo[None]
         hi_b = self.hull_hi[None]
         box_lo = ti.max(self._lower() + (ti.cast(lo_b * B, f32) - 1.0) * h, self._lower())
         box_hi = ti.min(self._lower() + (ti.cast((hi_b + 1) * B, f32) + 1.0) * h, self._upper())
-        for px, py in self.transmittance:
-            d, ray_len = self._ray(px, py, fwd, right, up, tan_x, tan_y)
-            T = 1.0
-            L = vec3(0.0)
+        t_enter, t_exit = _ray_box(eye, d, box_lo, box_hi)
+        t_enter = ti.max(t_enter, 0.0)
+        if z < 0.5 * INF_DEPTH:
+            t_exit = ti.min(t_exit, z * ray_len)
+        return t_enter, t_exit
+
+    @ti.func
+    def _march_pixel(self, image: ti.template(), px, py, z, d, ray_len, eye, l, target, jitter, frame,
+                     spot: ti.template()):
+        """March pixel (px, py)'s own ray to its depth z, composite it, keep T and L."""
+        T, L = 1.0, vec3(0.0)
+        t_enter, t_exit = self._hull_span(eye, d, ray_len, z)
+        if t_enter < t_exit:
+            u = 0.5
+            if jitter != 0:
+                u = _hash01(px, py, frame)
             count = 0
-            t_enter, t_exit = _ray_box(eye, d, box_lo, box_hi)
-            t_enter = ti.max(t_enter, 0.0)
-            z = depth[px, py]
-            if z < 0.5 * INF_DEPTH:
-                t_exit = ti.min(t_exit, z * ray_len)
-            if t_enter < t_exit:
-                cos_theta = d.dot(l)
-                u = 0.5
-                if jitter != 0:
-                    u = _hash01(px, py, frame)
-                # DDA over bricks
-                p = eye + d * (t_enter + 1e-5 * bw)
-                cell = ti.math.clamp(ti.cast(ti.floor((p - self._lower()) / bw), i32), 0, nb - 1)
-                step = ivec3(0)
-                t_max = vec3(BIG)
-                t_delta = vec3(BIG)
-                for a in ti.static(range(3)):
-                    if d[a] > 1e-12:
-                        step[a] = 1
-                        t_max[a] = (self._lower()[a] + (cell[a] + 1) * bw - eye[a]) / d[a]
-                        t_delta[a] = bw / d[a]
-                    elif d[a] < -1e-12:
-                        step[a] = -1
-                        t_max[a] = (self._lower()[a] + cell[a] * bw - eye[a]) / d[a]
-                        t_delta[a] = -bw / d[a]
-                t = t_enter
-                run_start = -1.0
-                force_last = False
-                while True:
-                    t_next = ti.min(ti.min(t_max[0], t_max[1]), t_max[2])
-                    last = t_next >= t_exit or force_last
-                    if last:
-                        t_next = t_exit
-                    occ = self.brick_occupied[cell] != 0
-                    if occ and run_start < 0.0:
-                        run_start = t
-                    if run_start >= 0.0 and ((not occ) or last):
-                        seg_end = t_next if occ else t
-                        length = seg_end - run_start
-                        if length > 0.0:
-                            n = ti.max(1, ti.cast(ti.ceil(length / target - 1e-4), i32))
-                            ds = length / n
-                            k = 0
-                            while k < n and T >= t_min:
-                                q = eye + d * (run_start + (k + u) * ds)
-                                rho = self._density(q)
-                                count += 1
-                                if rho > 0.0:
-                                    a_ = 1.0 - ti.exp(-sig * rho * ds)
-                                    L += T * a_ * self._source(q, cos_theta, d, spot)
-                                    T *= 1.0 - a_
-                                k += 1
-                        run_start = -1.0
-                    if last or T < t_min:
-                        break
-                    # advance to the next brick
-                    t = t_next
-                    axis = 0
-                    if t_max[1] < t_max[axis]:
-                        axis = 1
-                    if t_max[2] < t_max[axis]:
-                        axis = 2
-                    cell[axis] += step[axis]
-                    t_max[axis] += t_delta[axis]
-                    if cell[axis] < 0 or cell[axis] >= nb[axis]:
-                        # left the brick grid before t_exit (round-off): last piece
-                        cell[axis] -= step[axis]
-                        force_last = True
-                self._count_marched(count)
-                self._composite(image, px, py, T, L)
-            self.transmittance[px, py] = T
-            self.radiance[px, py] = L
+            T, L, count = self._march_ray(eye, d, l, t_enter, t_exit, target, u, spot)
+            self._count_marched(count)
+            self._composite(image, px, py, T, L)
+        self.transmittance[px, py] = T
+        self.radiance[px, py] = L
+
+    @ti.kernel
+    def _march_hull(self, image: ti.template(), depth: ti.template(), eye: vec3, fwd: vec3,
+                    right: vec3, up: vec3, tan_x: f32, tan_y: f32, l: vec3, target: f32,
+                    jitter: i32, frame: i32, spot: ti.template()):
+        S = ti.static(self.downsample)
+        if ti.static(S == 1):
+            for px, py in self.transmittance:
+                d, ray_len = self._ray(px, py, fwd, right, up, tan_x, tan_y)
+                self._march_pixel(image, px, py, depth[px, py], d, ray_len, eye, l, target, jitter, frame, spot)
+        else:
+            # one ray per S x S block, through its centre, to the nearest depth in it
+            for bx, by in self.block_transmittance:
+                z = INF_DEPTH
+                for i, j in ti.ndrange(S, S):
+                    if S * bx + i < ti.static(self.res[0]) and S * by + j < ti.static(self.res[1]):
+                        z = ti.min(z, depth[S * bx + i, S * by + j])
+                d, ray_len = self._ray(S * bx + 0.5 * (S - 1), S * by + 0.5 * (S - 1), fwd, right, up,
+                                       tan_x, tan_y)
+                T, L = 1.0, vec3(0.0)
+                t_enter, t_exit = self._hull_span(eye, d, ray_len, z)
+                if t_enter < t_exit:
+                    u = 0.5
+                    if jitter != 0:
+                        u = _hash01(bx, by, frame)
+                    count = 0
+                    T, L, count = self._march_ray(eye, d, l, t_enter, t_exit, target, u, spot)
+                    self._count_marched(count)
+                self.block_depth[bx, by] = z
+                self.block_transmittance[bx, by] = T
+                self.block_radiance[bx, by] = L
+            # each pixel: the four block rays around it, bilinearly, where they all see its
+            # surface; else (a silhouette) its own ray
+            last = ti.static((self.block_depth.shape[0] - 1, self.block_depth.shape[1] - 1))
+            tolerance = ti.static(self.config.upsample_tolerance)
+            for px, py in self.transmittance:
+                fx = (px + 0.5) / S - 0.5
+                fy = (py + 0.5) / S - 0.5
+                x0 = ti.math.clamp(ti.cast(ti.floor(fx), i32), 0, last[0])
+                y0 = ti.math.clamp(ti.cast(ti.floor(fy), i32), 0, last[1])
+                ax = ti.math.clamp(fx - x0, 0.0, 1.0)
+                ay = ti.math.clamp(fy - y0, 0.0, 1.0)
+                z = depth[px, py]
+                near = ti.min(z, 1e6)
+                T, L, worst = 0.0, vec3(0.0), 0.0
+                for c in ti.static(range(4)):
+                    bx = ti.min(x0 + c % 2, last[0])
+                    by = ti.min(y0 + c // 2, last[1])
+                    w = (ax if c % 2 else 1.0 - ax) * (ay if c // 2 else 1.0 - ay)
+                    worst = ti.max(worst, ti.abs(ti.min(self.block_depth[bx, by], 1e6) - near) / ti.max(near, 1e-3))
+                    T += w * self.block_transmittance[bx, by]
+                    L += w * self.block_radiance[bx, by]
+                if worst > tolerance:
+                    d, ray_len = self._ray(px, py, fwd, right, up, tan_x, tan_y)
+                    self._march_pixel(image, px, py, z, d, ray_len, eye, l, target, jitter, frame, spot)
+                else:
+                    self.transmittance[px, py] = T
+                    self.radiance[px, py] = L
+                    if T < 1.0 or L.norm_sqr() > 0.0:
+                        self._composite(image, px, py, T, L)
 
     @ti.kernel
     def _march_slices(self, image: ti.template(), depth: ti.template(), eye: vec3, fwd: vec3,
