@@ -249,7 +249,7 @@ def open_replay(args):
 def look_options(args) -> dict:
     """How the dust is drawn (Shot's keyword arguments)."""
     return {"volume_method": args.volume, "volume_samples": args.volume_samples,
-            "camera": args.camera}
+            "volume_downsample": args.volume_downsample, "camera": args.camera}
 
 
 def scene_from_args(args):
@@ -367,6 +367,9 @@ def build_parser():
         p.add_argument("--volume-samples", default=None, type=positive_int,
                        help="hull: samples per dust-grid diagonal; slices: slice count "
                             "(default: a step of half a cell; 64 slices)")
+        p.add_argument("--volume-downsample", default=None, type=int, choices=(1, 2, 4),
+                       help="hull: one ray per NxN pixels, upsampled by depth (default 2; 1 "
+                            "marches every pixel)")
 
     run = sub.add_parser("run", help="interactive window")
     common(run)

@@ -22,8 +22,10 @@ from ti_render.raster import Rasterizer
 from ti_render.spotlight import Spotlight
 from ti_render.volume import VolumeConfig, VolumeRenderer
 
-DUST_LOOK = VolumeConfig(extinction=0.5)
-"""Scenes' dust: thinner than the volume renderer's test default, so the action shows."""
+DUST_LOOK = VolumeConfig(extinction=0.5, downsample=2)
+"""Scenes' dust: thinner than the volume renderer's test default, so the action shows, and
+marched one ray per 2x2 pixels (bench render: the volume pass 1.8-2.4x faster, the error
+against the 4x reference unchanged, and less added error than the default's own sampling)."""
 
 
 def dust_look(lighting):

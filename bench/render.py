@@ -16,7 +16,10 @@ maps of twice the side, 4x the volume samples per ray), on the 8-bit display ima
 - rmse_vs_default, tile_rmse_vs_default: the same against the default's pictures, i.e. the
   error the setting alone adds or removes.
 THRESHOLD is 8-bit quantisation noise, 1/255/sqrt(12): a setting whose rmse is below it
-differs from the reference by less than rounding to 8 bits does.
+differs from the reference by less than rounding to 8 bits does. A saving becomes the default
+when, on every scene, its rmse against the reference is within 1% of the default's, its worst
+tile and flicker no larger, and what it adds against the default (rmse_vs_default) is below
+the default's own sampling error (the default against twice the volume samples).
 Results: bench/results/render.json and render.png (time against rmse, the default marked);
 another --res writes render_WxH.json and .png.
 """
@@ -33,13 +36,13 @@ SCENES = ("wall", "spotlight", "pillar")
 FIRST_FRAME = 15           # wall and pillar: the ball has struck, dust and debris are out
 FLICKER_FRAMES = 3
 THRESHOLD = 1.0 / 255.0 / math.sqrt(12.0)
-DEFAULT = {"ssaa": 1, "shadow_scale": 1.0, "volume_scale": 1.0, "volume_downsample": 1}
+DEFAULT = {"ssaa": 1, "shadow_scale": 1.0, "volume_scale": 1.0, "volume_downsample": 2}
 REFERENCE = {"ssaa": 2, "shadow_scale": 2.0, "volume_scale": 4.0, "volume_downsample": 1}
 SETTINGS = (
     ("default", DEFAULT),
     ("volume samples x0.5", dict(DEFAULT, volume_scale=0.5)),
     ("volume samples x2", dict(DEFAULT, volume_scale=2.0)),
-    ("volume 1 ray/2x2 px", dict(DEFAULT, volume_downsample=2)),
+    ("volume every pixel", dict(DEFAULT, volume_downsample=1)),
     ("volume 1 ray/4x4 px", dict(DEFAULT, volume_downsample=4)),
     ("shadow maps x0.5", dict(DEFAULT, shadow_scale=0.5)),
     ("shadow maps x2", dict(DEFAULT, shadow_scale=2.0)),

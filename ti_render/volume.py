@@ -160,7 +160,7 @@ class VolumeRenderer:
         w, h = self.res
         self.transmittance = ti.field(f32, (w, h))
         self.radiance = ti.Vector.field(3, f32, (w, h))
-        self.downsample = int(self.config.downsample)
+        self.downsample = int(self.config.downsample) if method == "hull" else 1
         if self.downsample < 1:
             raise ValueError(f"downsample must be a whole number >= 1, got {self.config.downsample!r}")
         if self.downsample > 1:   # the block rays: transmittance, radiance and clip depth
