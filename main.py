@@ -366,7 +366,7 @@ def build_parser():
                        help="dust renderer: the hull ray marcher (default) or the slice baseline")
         p.add_argument("--volume-samples", default=None, type=positive_int,
                        help="hull: samples per dust-grid diagonal; slices: slice count "
-                            "(default: a step of half a cell; 64 slices)")
+                            "(default: a step of one cell; 64 slices)")
         p.add_argument("--volume-downsample", default=None, type=int, choices=(1, 2, 4),
                        help="hull: one ray per NxN pixels, upsampled by depth (default 2; 1 "
                             "marches every pixel)")

@@ -17,9 +17,9 @@ maps of twice the side, 4x the volume samples per ray), on the 8-bit display ima
   error the setting alone adds or removes.
 THRESHOLD is 8-bit quantisation noise, 1/255/sqrt(12): a setting whose rmse is below it
 differs from the reference by less than rounding to 8 bits does. A saving becomes the default
-when, on every scene, its rmse against the reference is within 1% of the default's, its worst
-tile and flicker no larger, and what it adds against the default (rmse_vs_default) is below
-the default's own sampling error (the default against twice the volume samples).
+when, on every scene, its rmse, worst tile and flicker against the reference are each within
+1% of the default's, and what it adds against the default (rmse_vs_default) is below the
+default's own sampling error (the default against twice the volume samples).
 Results: bench/results/render.json and render.png (time against rmse, the default marked);
 another --res writes render_WxH.json and .png.
 """
