@@ -19,6 +19,10 @@ consecutive occupied bricks is one segment, sampled with n = ceil(len / target_s
 steps of len / n (midpoint samples, or a deterministic hashed per-pixel offset with
 jitter=True), so the samples always fit the segment exactly: no slice bands and no
 aliasing where the dust meets geometry. Early ray termination when T < min_transmittance.
+With config.downsample = S > 1 one ray is marched per S x S block of pixels (through the
+block's centre, clipped at the block's nearest opaque depth) and each pixel blends the four
+block rays around it bilinearly; where one of them saw a surface at another depth (a
+silhouette) the pixel marches its own ray instead, so no dust crosses an edge.
 
 Slice baseline (method="slices"). `slices` view-aligned planes at fixed spacing across the
 grid's bounding box in view depth, each sampled per pixel at its depth and composited back
