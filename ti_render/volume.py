@@ -452,18 +452,27 @@ class VolumeRenderer:
         return t_enter, t_exit
 
     @ti.func
-    def _march_pixel(self, image: ti.template(), px, py, z, d, ray_len, eye, l, target, jitter, frame,
-                     spot: ti.template()):
-        """March pixel (px, py)'s own ray to its depth z, composite it, keep T and L."""
-        T, L = 1.0, vec3(0.0)
+    def _trace(self, x, y, z, d, ray_len, eye, l, target, jitter, frame, spot: ti.template()):
+        """(T, L, marched) of ray d (through pixel or block x, y) up to view depth z; marched
+        is whether it met the hull (its samples are counted)."""
+        T, L, marched = 1.0, vec3(0.0), False
         t_enter, t_exit = self._hull_span(eye, d, ray_len, z)
         if t_enter < t_exit:
             u = 0.5
             if jitter != 0:
-                u = _hash01(px, py, frame)
+                u = _hash01(x, y, frame)
             count = 0
             T, L, count = self._march_ray(eye, d, l, t_enter, t_exit, target, u, spot)
             self._count_marched(count)
+            marched = True
+        return T, L, marched
+
+    @ti.func
+    def _march_pixel(self, image: ti.template(), px, py, z, d, ray_len, eye, l, target, jitter, frame,
+                     spot: ti.template()):
+        """March pixel (px, py)'s own ray to its depth z, composite it, keep T and L."""
+        T, L, marched = self._trace(px, py, z, d, ray_len, eye, l, target, jitter, frame, spot)
+        if marched:
             self._composite(image, px, py, T, L)
         self.transmittance[px, py] = T
         self.radiance[px, py] = L
@@ -486,15 +495,7 @@ class VolumeRenderer:
                         z = ti.min(z, depth[S * bx + i, S * by + j])
                 d, ray_len = self._ray(S * bx + 0.5 * (S - 1), S * by + 0.5 * (S - 1), fwd, right, up,
                                        tan_x, tan_y)
-                T, L = 1.0, vec3(0.0)
-                t_enter, t_exit = self._hull_span(eye, d, ray_len, z)
-                if t_enter < t_exit:
-                    u = 0.5
-                    if jitter != 0:
-                        u = _hash01(bx, by, frame)
-                    count = 0
-                    T, L, count = self._march_ray(eye, d, l, t_enter, t_exit, target, u, spot)
-                    self._count_marched(count)
+                T, L, marched = self._trace(bx, by, z, d, ray_len, eye, l, target, jitter, frame, spot)
                 self.block_depth[bx, by] = z
                 self.block_transmittance[bx, by] = T
                 self.block_radiance[bx, by] = L
