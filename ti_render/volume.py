@@ -172,6 +172,8 @@ class VolumeRenderer:
             self.block_transmittance = ti.field(f32, blocks)
             self.block_radiance = ti.Vector.field(3, f32, blocks)
             self.block_depth = ti.field(f32, blocks)
+            self.silhouette = ti.Vector.field(2, i32, w * h)   # pixels that march their own ray
+            self.silhouette_count = ti.field(i32, ())
         self.brick_max = ti.field(f32, self.nbricks)
         self.brick_occupied = ti.field(i32, self.nbricks)
         self.light_transmittance = ti.field(f32, self.dims)
@@ -487,47 +489,72 @@ class VolumeRenderer:
                 d, ray_len = self._ray(px, py, fwd, right, up, tan_x, tan_y)
                 self._march_pixel(image, px, py, depth[px, py], d, ray_len, eye, l, target, jitter, frame, spot)
         else:
-            # one ray per S x S block, through its centre, to the nearest depth in it
-            for bx, by in self.block_transmittance:
+            # each block's nearest opaque depth
+            for bx, by in self.block_depth:
                 z = INF_DEPTH
                 for i, j in ti.ndrange(S, S):
                     if S * bx + i < ti.static(self.res[0]) and S * by + j < ti.static(self.res[1]):
                         z = ti.min(z, depth[S * bx + i, S * by + j])
-                d, ray_len = self._ray(S * bx + 0.5 * (S - 1), S * by + 0.5 * (S - 1), fwd, right, up,
-                                       tan_x, tan_y)
-                T, L, marched = self._trace(bx, by, z, d, ray_len, eye, l, target, jitter, frame, spot)
                 self.block_depth[bx, by] = z
-                self.block_transmittance[bx, by] = T
-                self.block_radiance[bx, by] = L
-            # each pixel: the four block rays around it, bilinearly, where they all see its
-            # surface; else (a silhouette) its own ray
-            last = ti.static((self.block_depth.shape[0] - 1, self.block_depth.shape[1] - 1))
-            tolerance = ti.static(self.config.upsample_tolerance)
+            # the silhouette pixels, whose four blocks do not all see their surface
+            self.silhouette_count[None] = 0
             for px, py in self.transmittance:
-                fx = (px + 0.5) / S - 0.5
-                fy = (py + 0.5) / S - 0.5
-                x0 = ti.math.clamp(ti.cast(ti.floor(fx), i32), 0, last[0])
-                y0 = ti.math.clamp(ti.cast(ti.floor(fy), i32), 0, last[1])
-                ax = ti.math.clamp(fx - x0, 0.0, 1.0)
-                ay = ti.math.clamp(fy - y0, 0.0, 1.0)
-                z = depth[px, py]
-                near = ti.min(z, 1e6)
-                T, L, worst = 0.0, vec3(0.0), 0.0
-                for c in ti.static(range(4)):
-                    bx = ti.min(x0 + c % 2, last[0])
-                    by = ti.min(y0 + c // 2, last[1])
-                    w = (ax if c % 2 else 1.0 - ax) * (ay if c // 2 else 1.0 - ay)
-                    worst = ti.max(worst, ti.abs(ti.min(self.block_depth[bx, by], 1e6) - near) / ti.max(near, 1e-3))
-                    T += w * self.block_transmittance[bx, by]
-                    L += w * self.block_radiance[bx, by]
-                if worst > tolerance:
-                    d, ray_len = self._ray(px, py, fwd, right, up, tan_x, tan_y)
-                    self._march_pixel(image, px, py, z, d, ray_len, eye, l, target, jitter, frame, spot)
+                T, L, worst = self._blend(depth, px, py)
+                if worst > ti.static(self.config.upsample_tolerance):
+                    self.silhouette[ti.atomic_add(self.silhouette_count[None], 1)] = ti.Vector([px, py])
+            # one march per block (through its centre) and per silhouette pixel: one copy of
+            # the marcher in the kernel, so it compiles once
+            nbx = ti.static(self.block_depth.shape[0])
+            blocks = ti.static(self.block_depth.shape[0] * self.block_depth.shape[1])
+            for r in range(blocks + self.silhouette_count[None]):
+                x, y, z = r % nbx, r // nbx, INF_DEPTH
+                cx, cy = S * x + 0.5 * (S - 1), S * y + 0.5 * (S - 1)
+                if r < blocks:
+                    z = self.block_depth[x, y]
                 else:
+                    x, y = self.silhouette[r - blocks][0], self.silhouette[r - blocks][1]
+                    z, cx, cy = depth[x, y], ti.cast(x, f32), ti.cast(y, f32)
+                d, ray_len = self._ray(cx, cy, fwd, right, up, tan_x, tan_y)
+                T, L, marched = self._trace(x, y, z, d, ray_len, eye, l, target, jitter, frame, spot)
+                if r < blocks:
+                    self.block_transmittance[x, y] = T
+                    self.block_radiance[x, y] = L
+                else:
+                    if marched:
+                        self._composite(image, x, y, T, L)
+                    self.transmittance[x, y] = T
+                    self.radiance[x, y] = L
+            # the other pixels: the four block rays around them, bilinearly
+            for px, py in self.transmittance:
+                T, L, worst = self._blend(depth, px, py)
+                if worst <= ti.static(self.config.upsample_tolerance):
                     self.transmittance[px, py] = T
                     self.radiance[px, py] = L
                     if T < 1.0 or L.norm_sqr() > 0.0:
                         self._composite(image, px, py, T, L)
+
+    @ti.func
+    def _blend(self, depth: ti.template(), px, py):
+        """(T, L) of pixel (px, py) from the four block rays around it, bilinearly, and the
+        largest relative difference between its depth and theirs."""
+        S = ti.static(self.downsample)
+        last = ti.static((self.block_depth.shape[0] - 1, self.block_depth.shape[1] - 1))
+        fx = (px + 0.5) / S - 0.5
+        fy = (py + 0.5) / S - 0.5
+        x0 = ti.math.clamp(ti.cast(ti.floor(fx), i32), 0, last[0])
+        y0 = ti.math.clamp(ti.cast(ti.floor(fy), i32), 0, last[1])
+        ax = ti.math.clamp(fx - x0, 0.0, 1.0)
+        ay = ti.math.clamp(fy - y0, 0.0, 1.0)
+        near = ti.min(depth[px, py], 1e6)
+        T, L, worst = 0.0, vec3(0.0), 0.0
+        for c in ti.static(range(4)):
+            bx = ti.min(x0 + c % 2, last[0])
+            by = ti.min(y0 + c // 2, last[1])
+            w = (ax if c % 2 else 1.0 - ax) * (ay if c // 2 else 1.0 - ay)
+            worst = ti.max(worst, ti.abs(ti.min(self.block_depth[bx, by], 1e6) - near) / ti.max(near, 1e-3))
+            T += w * self.block_transmittance[bx, by]
+            L += w * self.block_radiance[bx, by]
+        return T, L, worst
 
     @ti.kernel
     def _march_slices(self, image: ti.template(), depth: ti.template(), eye: vec3, fwd: vec3,
