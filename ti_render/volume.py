@@ -92,8 +92,9 @@ class VolumeConfig:
     """Hull marcher only: one ray per downsample x downsample block of pixels, through the
     block's centre and clipped at the nearest opaque depth in it; each pixel then blends the
     four rays around it bilinearly when their depths are all within `upsample_tolerance` of
-    its own, and otherwise takes the one nearest its depth (so dust does not bleed across a
-    silhouette). 1 marches every pixel (bench render measures 2)."""
+    its own, and otherwise (a silhouette) marches its own ray, so dust does not bleed across
+    an edge. 1 marches every pixel; the scenes use 2 (app/shot.py DUST_LOOK, chosen by bench
+    render)."""
     upsample_tolerance: float = 0.05
     """Relative view-depth difference under which a block's ray counts as seeing the same
     surface as a pixel (downsample > 1)."""
