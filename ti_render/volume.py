@@ -19,10 +19,8 @@ consecutive occupied bricks is one segment, sampled with n = ceil(len / target_s
 steps of len / n (midpoint samples, or a deterministic hashed per-pixel offset with
 jitter=True), so the samples always fit the segment exactly: no slice bands and no
 aliasing where the dust meets geometry. Early ray termination when T < min_transmittance.
-With config.downsample = S > 1 one ray is marched per S x S block of pixels (through the
-block's centre, clipped at the block's nearest opaque depth) and each pixel blends the four
-block rays around it bilinearly; where one of them saw a surface at another depth (a
-silhouette) the pixel marches its own ray instead, so no dust crosses an edge.
+With config.downsample = S > 1 one ray per S x S pixels, filled in by depth
+(ti_render/block_rays.py).
 
 Slice baseline (method="slices"). `slices` view-aligned planes at fixed spacing across the
 grid's bounding box in view depth, each sampled per pixel at its depth and composited back
@@ -53,6 +51,7 @@ import taichi as ti
 
 from ti_sim.grid_sample import trilinear
 
+from .block_rays import BlockRays
 from .color import linear_to_srgb, srgb_to_linear
 from .config import SUN_DIRECTION
 
@@ -89,15 +88,10 @@ class VolumeConfig:
     min_transmittance: float = 0.01
     """Early ray termination."""
     downsample: int = 1
-    """Hull marcher only: one ray per downsample x downsample block of pixels, through the
-    block's centre and clipped at the nearest opaque depth in it; each pixel then blends the
-    four rays around it bilinearly when their depths are all within `upsample_tolerance` of
-    its own, and otherwise (a silhouette) marches its own ray, so dust does not bleed across
-    an edge. 1 marches every pixel; the scenes use 2 (app/shot.py DUST_LOOK, chosen by bench
-    render)."""
+    """Hull marcher only: one ray per downsample x downsample pixels (ti_render/block_rays.py);
+    1 marches every pixel; the scenes use 2 (app/shot.py DUST_LOOK, chosen by bench render)."""
     upsample_tolerance: float = 0.05
-    """Relative view-depth difference under which a block's ray counts as seeing the same
-    surface as a pixel (downsample > 1)."""
+    """Relative depth difference within which a block's ray sees a pixel's surface."""
     light_stride: int = 4
     """Slices each cell marches towards the key light before it reads the transmittance
     swept there (bilinearly): 1 is fastest but blurs the dust's self-shadow most; each
@@ -168,13 +162,8 @@ class VolumeRenderer:
         self.downsample = int(self.config.downsample) if method == "hull" else 1
         if self.downsample < 1:
             raise ValueError(f"downsample must be a whole number >= 1, got {self.config.downsample!r}")
-        if self.downsample > 1:   # the block rays: transmittance, radiance and clip depth
-            blocks = (-(-w // self.downsample), -(-h // self.downsample))
-            self.block_transmittance = ti.field(f32, blocks)
-            self.block_radiance = ti.Vector.field(3, f32, blocks)
-            self.block_depth = ti.field(f32, blocks)
-            self.silhouette = ti.Vector.field(2, i32, w * h)   # pixels that march their own ray
-            self.silhouette_count = ti.field(i32, ())
+        self.blocks = BlockRays(self.res, self.downsample, self.config.upsample_tolerance) \
+            if self.downsample > 1 else None
         self.brick_max = ti.field(f32, self.nbricks)
         self.brick_occupied = ti.field(i32, self.nbricks)
         self.light_transmittance = ti.field(f32, self.dims)
@@ -489,73 +478,43 @@ class VolumeRenderer:
             for px, py in self.transmittance:
                 d, ray_len = self._ray(px, py, fwd, right, up, tan_x, tan_y)
                 self._march_pixel(image, px, py, depth[px, py], d, ray_len, eye, l, target, jitter, frame, spot)
-        else:
-            # each block's nearest opaque depth
-            for bx, by in self.block_depth:
-                z = INF_DEPTH
-                for i, j in ti.ndrange(S, S):
-                    if S * bx + i < ti.static(self.res[0]) and S * by + j < ti.static(self.res[1]):
-                        z = ti.min(z, depth[S * bx + i, S * by + j])
-                self.block_depth[bx, by] = z
-            # the silhouette pixels, whose four blocks do not all see their surface
-            self.silhouette_count[None] = 0
+        else:   # ti_render/block_rays.py
+            b = self.blocks
+            for bx, by in b.depth:
+                b.depth[bx, by] = b.nearest_depth(depth, bx, by, INF_DEPTH)
+            b.silhouette_count[None] = 0
             for px, py in self.transmittance:
-                T, L, worst = self._blend(depth, px, py)
-                if worst > ti.static(self.config.upsample_tolerance):
-                    self.silhouette[ti.atomic_add(self.silhouette_count[None], 1)] = ti.Vector([px, py])
-            # one march per block (through its centre) and per silhouette pixel: one copy of
-            # the marcher in the kernel, so it compiles once
-            nbx = ti.static(self.block_depth.shape[0])
-            blocks = ti.static(self.block_depth.shape[0] * self.block_depth.shape[1])
-            for r in range(blocks + self.silhouette_count[None]):
+                if b.on_silhouette(depth, px, py):
+                    b.silhouette[ti.atomic_add(b.silhouette_count[None], 1)] = ti.Vector([px, py])
+            # one march per block and per silhouette pixel: one copy of the marcher in the
+            # kernel, so it compiles once
+            nbx = ti.static(b.shape[0])
+            blocks = ti.static(b.shape[0] * b.shape[1])
+            for r in range(blocks + b.silhouette_count[None]):
                 x, y, z = r % nbx, r // nbx, INF_DEPTH
-                cx, cy = S * x + 0.5 * (S - 1), S * y + 0.5 * (S - 1)
+                cx, cy = b.centre(x, y)
                 if r < blocks:
-                    z = self.block_depth[x, y]
+                    z = b.depth[x, y]
                 else:
-                    x, y = self.silhouette[r - blocks][0], self.silhouette[r - blocks][1]
+                    x, y = b.silhouette[r - blocks][0], b.silhouette[r - blocks][1]
                     z, cx, cy = depth[x, y], ti.cast(x, f32), ti.cast(y, f32)
                 d, ray_len = self._ray(cx, cy, fwd, right, up, tan_x, tan_y)
                 T, L, marched = self._trace(x, y, z, d, ray_len, eye, l, target, jitter, frame, spot)
                 if r < blocks:
-                    self.block_transmittance[x, y] = T
-                    self.block_radiance[x, y] = L
+                    b.transmittance[x, y] = T
+                    b.radiance[x, y] = L
                 else:
                     if marched:
                         self._composite(image, x, y, T, L)
                     self.transmittance[x, y] = T
                     self.radiance[x, y] = L
-            # the other pixels: the four block rays around them, bilinearly
             for px, py in self.transmittance:
-                T, L, worst = self._blend(depth, px, py)
-                if worst <= ti.static(self.config.upsample_tolerance):
+                if not b.on_silhouette(depth, px, py):
+                    T, L = b.blend(px, py)
                     self.transmittance[px, py] = T
                     self.radiance[px, py] = L
                     if T < 1.0 or L.norm_sqr() > 0.0:
                         self._composite(image, px, py, T, L)
-
-    @ti.func
-    def _blend(self, depth: ti.template(), px, py):
-        """(T, L) of pixel (px, py) from the four block rays around it, bilinearly, and the
-        largest relative difference between its depth and theirs."""
-        S = ti.static(self.downsample)
-        last = ti.static((self.block_depth.shape[0] - 1, self.block_depth.shape[1] - 1))
-        fx = (px + 0.5) / S - 0.5
-        fy = (py + 0.5) / S - 0.5
-        x0 = ti.math.clamp(ti.cast(ti.floor(fx), i32), 0, last[0])
-        y0 = ti.math.clamp(ti.cast(ti.floor(fy), i32), 0, last[1])
-        ax = ti.math.clamp(fx - x0, 0.0, 1.0)
-        ay = ti.math.clamp(fy - y0, 0.0, 1.0)
-        near = ti.min(depth[px, py], 1e6)
-        T, L, worst = 0.0, vec3(0.0), 0.0
-        for c in ti.static(range(4)):
-            bx = ti.min(x0 + c % 2, last[0])
-            by = ti.min(y0 + c // 2, last[1])
-            w = (ax if c % 2 else 1.0 - ax) * (ay if c // 2 else 1.0 - ay)
-            worst = ti.max(worst, ti.abs(ti.min(self.block_depth[bx, by], 1e6) - near) / ti.max(near, 1e-3))
-            T += w * self.block_transmittance[bx, by]
-            L += w * self.block_radiance[bx, by]
-        return T, L, worst
 
     @ti.kernel
     def _march_slices(self, image: ti.template(), depth: ti.template(), eye: vec3, fwd: vec3,
