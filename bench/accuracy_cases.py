@@ -192,7 +192,7 @@ def stiffness_scaled(world, scale: float, resettle=None):
 def ball_at_contact(world, projectile, gap: float = BALL_GAP):
     """The projectile moved along its ballistic path (gravity only) until it is `gap` m from
     the nearest element of the world's rest state, thrown at t = 0 from there."""
-    x = world.model.rest_position.to_numpy().astype(np.float64) + world.initial["u"]
+    x = world.model.host["rest_position"].astype(np.float64) + world.initial["u"]
     r = world.model.radius.to_numpy().astype(np.float64)
     g = np.asarray(world.solver.gravity, np.float64)
     p0, v0 = np.asarray(projectile.position, np.float64), np.asarray(projectile.velocity, np.float64)
@@ -242,7 +242,7 @@ def run_frames(sim, frames: int, ball=None, positions: bool = False, outcome: bo
         alive = world.state.alive.to_numpy().astype(bool)
         mass = world.model.mass.to_numpy().astype(np.float64) * alive
         out.update(
-            fragment_sizes=fragment_sizes(world.model.bond_pair.to_numpy()[:world.n_bonds],
+            fragment_sizes=fragment_sizes(world.model.host["bond_pair"],
                                           state["bond_state"] == 0, alive),
             debris_mass=stats.mass_debris,
             dust_mass=dust.mass_balance()["injected"] if dust is not None else stats.mass_dust,

@@ -318,8 +318,8 @@ def case_break_log(size, capacity=8, frames=None):
 def case_nan_injected(size, at_frame=2, frames=None):
     sim, radius, half = wall_simulation(size)
     world = sim.world
-    rest = world.model.rest_position.to_numpy()
-    free = np.flatnonzero(world.model.kinematic.to_numpy() == 0)
+    rest = world.model.host["rest_position"]
+    free = np.flatnonzero(world.model.host["kinematic"] == 0)
     target = np.asarray([0.0, 1.25 if size == "full" else 0.5, 0.0])
     victim = int(free[np.argmin(np.linalg.norm(rest[free] - target, axis=1))])
 

@@ -28,6 +28,11 @@ import struct
 import numpy as np
 
 from ti_sim.cache import written_atomically
+from ti_sim.fields import read_fields
+
+DEBRIS_FIELDS = ("state", "x", "q", "size", "parent")
+"""The debris pool's fields a frame records (one read)."""
+DEBRIS_FIELD_OF = {"position": "x", "rotation": "q"}
 
 DUST_EVERY = 10
 
@@ -60,24 +65,22 @@ class Exporter:
 
     def capture(self):
         """Record the current frame: displacements, orientations, alive flags, live debris and
-        (every dust_every frames) the dust density; the rest positions are read once."""
+        (every dust_every frames) the dust density, in one read of the state and one of the pool."""
         w = self.shot.world
-        if not hasattr(self, "_rest"):
-            self._rest = w.model.rest_position.to_numpy()
+        now = read_fields(w.state, names=("u", "q", "alive", "proj_x", "proj_radius"))
         self.frames["time"].append(w.time)
-        self.frames["position"].append((self._rest + w.state.u.to_numpy()).astype(np.float32))
-        self.frames["rotation"].append(w.state.q.to_numpy().astype(np.float32))
-        self.frames["alive"].append(w.state.alive.to_numpy().astype(np.int8))
-        self.frames["proj_x"].append(w.state.proj_x.to_numpy())
-        self.frames["proj_radius"].append(w.state.proj_radius.to_numpy())   # 0: an empty slot
+        self.frames["position"].append((w.model.host["rest_position"] + now["u"]).astype(np.float32))
+        self.frames["rotation"].append(now["q"])
+        self.frames["alive"].append(now["alive"].astype(np.int8))
+        self.frames["proj_x"].append(now["proj_x"])
+        self.frames["proj_radius"].append(now["proj_radius"])   # 0: an empty slot
         pool = getattr(w, "debris", None) if w.crushing else None
         if pool is not None:
             n = min(int(pool.count[None]), pool.x.shape[0])
-            keep = pool.state.to_numpy()[:n] != 0
-            self.debris["position"].append(pool.x.to_numpy()[:n][keep])
-            self.debris["rotation"].append(pool.q.to_numpy()[:n][keep])
-            self.debris["size"].append(pool.size.to_numpy()[:n][keep])
-            self.debris["parent"].append(pool.parent.to_numpy()[:n][keep])
+            live = read_fields(pool, dict.fromkeys(DEBRIS_FIELDS, n), names=DEBRIS_FIELDS)
+            keep = live["state"] != 0
+            for key in ("position", "rotation", "size", "parent"):
+                self.debris[key].append(live[DEBRIS_FIELD_OF.get(key, key)][keep])
             self.debris["id"].append(np.flatnonzero(keep).astype(np.int32))   # pool slot
             self.debris_offset.append(self.debris_offset[-1] + int(keep.sum()))
         else:
@@ -104,12 +107,12 @@ class Exporter:
         w, f = self.shot.world, self.frames
         log = w.break_log()
         out = {"time": np.asarray(f["time"], np.float32),
-               "element_rest": w.model.rest_position.to_numpy(),
+               "element_rest": w.model.host["rest_position"],
                "element_position": np.stack(f["position"]),
                "element_rotation": np.stack(f["rotation"]),
                "element_alive": np.stack(f["alive"]),
                "projectile_position": np.stack(f["proj_x"]), "projectile_radius": np.stack(f["proj_radius"]),
-               "bond_pair": w.model.bond_pair.to_numpy()[:w.n_bonds],
+               "bond_pair": w.model.host["bond_pair"],
                "break_bond": log["bond"], "break_time": log["time"],
                "break_mode": np.asarray(log["mode"], dtype="U8"),
                "break_count": np.int64(log["count"]),   # more than logged when the log filled

@@ -8,6 +8,7 @@ bonds. Interior (crack) faces are drawn only once their bond has broken.
 import numpy as np
 import taichi as ti
 
+from ti_sim.fields import write_fields
 from ti_sim.rigid import quat_rotate
 
 HIDDEN, SURFACE, CRACK = 0, 1, 2  # triangle materials, as the rasterizer reads them
@@ -66,22 +67,19 @@ class FragmentMesh:
         self.triangles = ti.Vector.field(3, ti.i32, self.capacity_triangles)
         self.triangle_bond = ti.field(ti.i32, self.n_triangles)
         self.triangle_material = ti.field(ti.i32, self.capacity_triangles)
-        self.rest_vertex.from_numpy(verts)
-        self.vertex_element.from_numpy(owner)
-        self.weld_element.from_numpy(weld)
-        self.weld_bond.from_numpy(weld_bond)
-        self.triangles.from_numpy(np.concatenate([tris, np.zeros((debris_triangles, 3), np.int32)]))
-        self.triangle_bond.from_numpy(tri_bond)
+        uploads = {"rest_vertex": verts, "vertex_element": owner, "weld_element": weld, "weld_bond": weld_bond,
+                   "triangles": tris, "triangle_bond": tri_bond}  # debris triangles stay zero
         if debris_triangles:
             n = packing.n_elements
             self.piece_first_vertex = ti.field(ti.i32, n + 1)
             self.piece_first_triangle = ti.field(ti.i32, n + 1)
             self.piece_size = ti.field(ti.f32, n)  # m, cube root of the cell volume
-            self.piece_first_vertex.from_numpy(np.concatenate([[0], np.cumsum(np.bincount(owner, minlength=n))]).astype(np.int32))
-            self.piece_first_triangle.from_numpy(np.concatenate([[0], np.cumsum(np.bincount(owner[tris[:, 0]], minlength=n))]).astype(np.int32))
-            self.piece_size.from_numpy(np.cbrt(packing.volumes).astype(np.float32))
+            uploads.update(piece_first_vertex=np.concatenate([[0], np.cumsum(np.bincount(owner, minlength=n))]),
+                           piece_first_triangle=np.concatenate([[0], np.cumsum(np.bincount(owner[tris[:, 0]], minlength=n))]),
+                           piece_size=np.cbrt(packing.volumes))
             self.debris_drawn = ti.field(ti.i32, ())
             self.debris_tri_count = ti.field(ti.i32, ())
+        write_fields(self, uploads, names=uploads)
         self.welds = weld.shape[1]
         self.update()
 

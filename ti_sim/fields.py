@@ -1,8 +1,19 @@
-"""Taichi fields of an object to numpy and back: the snapshots that timelines and caches keep."""
+"""Taichi fields of an object to numpy and back in one kernel launch each way: the snapshots
+that timelines and caches keep, the uploads at build, the host reads of the state.
+
+Taichi's own `to_numpy` / `from_numpy` compile one copy kernel per field and direction (about
+50 ms each on a CPU, in every process: the offline cache keys on the field's identity), so
+a World paid several seconds of compilation for its uploads and its first snapshot. Here a
+set of fields travels through one flat 32-bit buffer, float32 bit-cast so that the copy is
+exact, and each set compiles one kernel per direction, a single loop over all its entries.
+"""
 import numpy as np
+import taichi as ti
 from taichi.lang.field import Field
 from taichi.lang.matrix import MatrixField
-from taichi.lang.util import to_numpy_type
+
+WORD = {ti.f32: np.float32, ti.i32: np.int32}
+"""The dtypes a packed field may have (32-bit: one word per component)."""
 
 
 def fields_of(obj) -> dict:
@@ -17,27 +28,140 @@ def element_shape(f) -> tuple:
     return ()
 
 
-def read_fields(obj, used: dict | None = None) -> dict:
-    """numpy copies of obj's fields; `used` {name: n} keeps only the first n rows of a pool
-    (the rows past n are never read before they are written; an empty pool is not read)."""
-    used = used or {}
-    out = {}
-    for name, f in fields_of(obj).items():
-        if name not in used:
-            out[name] = f.to_numpy()
-        elif used[name] > 0:
-            out[name] = f.to_numpy()[:used[name]]
+def _count(shape) -> int:
+    return int(np.prod(shape, dtype=np.int64))
+
+
+class _Layout:
+    """A set of fields in the flat buffer, in name order: field k's entries are iterations
+    firsts[k]:firsts[k + 1] of the copy loop and its words start at offsets[k]."""
+
+    def __init__(self, fields: dict):
+        self.names = tuple(sorted(fields))
+        self.fields = tuple(fields[name] for name in self.names)
+        for name, f in zip(self.names, self.fields):
+            if f.dtype not in WORD:
+                raise TypeError(f"field {name} has dtype {f.dtype}; only f32 and i32 fields can be packed")
+        self.shapes = tuple(tuple(f.shape) + element_shape(f) for f in self.fields)
+        self.sizes = tuple(_count(element_shape(f)) for f in self.fields)
+        """words per entry"""
+        self.offsets = tuple(int(x) for x in np.cumsum([0] + [_count(s) for s in self.shapes]))
+        self.firsts = tuple(int(x) for x in np.cumsum([0] + [_count(f.shape) for f in self.fields]))
+
+    def split(self, buffer: np.ndarray) -> dict:
+        return {name: buffer[start:start + _count(shape)].view(WORD[f.dtype]).reshape(shape).copy()
+                for name, f, shape, start in zip(self.names, self.fields, self.shapes, self.offsets)}
+
+    def join(self, arrays: dict) -> np.ndarray:
+        buffer = np.empty(self.offsets[-1], np.int32)
+        for name, f, shape, start in zip(self.names, self.fields, self.shapes, self.offsets):
+            array = np.asarray(arrays[name], WORD[f.dtype])
+            if array.shape != shape:
+                raise ValueError(f"{name}: an array of shape {array.shape} for a field of shape {shape}")
+            buffer[start:start + array.size] = array.reshape(-1).view(np.int32)
+        return buffer
+
+
+@ti.func
+def _entry_index(flat, shape: ti.template()):
+    """The field index of the flat-th entry, row-major."""
+    index = ti.Vector.zero(ti.i32, ti.static(len(shape)))
+    rest = flat
+    for d in ti.static(range(len(shape) - 1, -1, -1)):
+        index[d] = rest % shape[d]
+        rest //= shape[d]
+    return index
+
+
+@ti.func
+def _copy_word(component: ti.template(), dtype: ti.template(), at, words: ti.template(), pack: ti.template()):
+    """One 32-bit component to words[at] (pack) or back."""
+    if ti.static(pack):
+        words[at] = ti.bit_cast(component, ti.i32) if ti.static(dtype == ti.f32) else component
+    else:
+        component = ti.bit_cast(words[at], ti.f32) if ti.static(dtype == ti.f32) else words[at]
+
+
+@ti.func
+def _copy_entry(entry: ti.template(), f: ti.template(), at, words: ti.template(), pack: ti.template()):
+    """One field entry to words[at:at + size] (pack) or back, components row-major."""
+    if ti.static(not isinstance(f, MatrixField)):
+        _copy_word(entry, f.dtype, at, words, pack)
+    elif ti.static(f.ndim == 1):
+        for c in ti.static(range(f.n)):
+            _copy_word(entry[c], f.dtype, at + c, words, pack)
+    else:
+        for r, c in ti.static(ti.ndrange(f.n, f.m)):
+            _copy_word(entry[r, c], f.dtype, at + r * f.m + c, words, pack)
+
+
+@ti.func
+def _copy(e, lo: ti.template(), hi: ti.template(), layout: ti.template(), words: ti.template(),
+          pack: ti.template()):
+    """Loop iteration e, which lies in one of the fields lo..hi-1: a binary search over the
+    fields that unrolls at compile time."""
+    if ti.static(hi - lo > 1):
+        mid = ti.static((lo + hi) // 2)
+        if e < layout.firsts[mid]:
+            _copy(e, lo, mid, layout, words, pack)
         else:
-            out[name] = np.zeros((0,) + element_shape(f), to_numpy_type(f.dtype))
+            _copy(e, mid, hi, layout, words, pack)
+    else:
+        f = ti.static(layout.fields[lo])
+        j = e - layout.firsts[lo]
+        at = layout.offsets[lo] + j * layout.sizes[lo]
+        if ti.static(len(f.shape) == 0):
+            _copy_entry(f[None], f, at, words, pack)
+        else:
+            _copy_entry(f[_entry_index(j, f.shape)], f, at, words, pack)
+
+
+@ti.kernel
+def _pack(layout: ti.template(), words: ti.types.ndarray(dtype=ti.i32, ndim=1)):
+    for e in range(ti.static(layout.firsts[-1])):
+        _copy(e, 0, ti.static(len(layout.fields)), layout, words, True)
+
+
+@ti.kernel
+def _unpack(layout: ti.template(), words: ti.types.ndarray(dtype=ti.i32, ndim=1)):
+    for e in range(ti.static(layout.firsts[-1])):
+        _copy(e, 0, ti.static(len(layout.fields)), layout, words, False)
+
+
+def _layout_of(obj, names=None) -> _Layout:
+    """The layout of obj's fields (or of those named), kept on obj while its fields stay the
+    same objects: one kernel per set."""
+    fields = fields_of(obj)
+    chosen = {name: fields[name] for name in (names if names is not None else fields)}
+    key = tuple(sorted((name, id(f)) for name, f in chosen.items()))
+    layouts = obj.__dict__.setdefault("_field_layouts", {})
+    if key not in layouts:
+        layouts[key] = _Layout(chosen)
+    return layouts[key]
+
+
+def read_fields(obj, used: dict | None = None, names=None) -> dict:
+    """numpy copies of obj's fields (or of those named); `used` {name: n} keeps only the
+    first n rows of a pool (the rows past n are never read before they are written)."""
+    layout = _layout_of(obj, names)
+    words = np.empty(layout.offsets[-1], np.int32)
+    _pack(layout, words)
+    out = layout.split(words)
+    for name, n in (used or {}).items():
+        out[name] = out[name][:max(n, 0)]
     return out
 
 
-def write_fields(obj, arrays: dict):
-    """Back to `read_fields(obj)`; a pool cut to its first rows gets zeros after them."""
-    for name, f in fields_of(obj).items():
-        array = arrays[name]
-        if f.shape and array.shape[0] < f.shape[0]:
-            full = np.zeros((f.shape[0],) + array.shape[1:], array.dtype)
-            full[:array.shape[0]] = array
-            array = full
-        f.from_numpy(array)
+def write_fields(obj, arrays: dict, names=None):
+    """Back to `read_fields(obj)` (a pool cut to its first rows gets zeros after them); with
+    `names`, only those fields (an upload of what a build computed)."""
+    layout = _layout_of(obj, names)
+    full = {}
+    for name, f in zip(layout.names, layout.fields):
+        array = np.asarray(arrays[name])
+        if f.shape and array.ndim and array.shape[0] < f.shape[0]:
+            padded = np.zeros((f.shape[0],) + array.shape[1:], array.dtype)
+            padded[:array.shape[0]] = array
+            array = padded
+        full[name] = array
+    _unpack(layout, layout.join(full))

@@ -11,6 +11,7 @@ import taichi as ti
 
 from . import bonds as bondlib
 from .config import SimulationError
+from .fields import read_fields
 
 NONE_BAD = 2 ** 31 - 1
 """first_nonfinite's "no index" sentinel."""
@@ -150,8 +151,8 @@ class Guards:
 
     def read(self) -> tuple[dict, dict]:
         """(totals, counts) by name, after `reduce()`."""
-        totals = self.totals.to_numpy().astype(np.float64)
-        counts = self.counts.to_numpy()
+        now = read_fields(self, names=("totals", "counts"))
+        totals, counts = now["totals"].astype(np.float64), now["counts"]
         return dict(zip(TOTALS, map(float, totals))), dict(zip(COUNTS, map(int, counts)))
 
     # ------------------------------------------------------------------ host checks

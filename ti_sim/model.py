@@ -33,6 +33,7 @@ import taichi as ti
 from . import bonds as bondlib
 from . import contacts, crushing
 from .config import ConfigError
+from .fields import WORD, write_fields
 
 
 @ti.data_oriented
@@ -53,13 +54,10 @@ class Model:
         self.mean_radius = float(packing.radii.mean())
         self._allocate(n, max(self.n_bonds, 1))
         self._tabulated_restitution = None
+        self.host = {}
+        """numpy copies of the fields uploaded from the host (all but the run-time
+        parameters), for host-side readers: exports, messages, set_state."""
         self._upload(packing, mass, inertia, kin, consts)
-        if crush is not None:
-            self.volume.from_numpy(packing.volumes.astype(np.float32))
-            self.element_size.from_numpy(np.cbrt(packing.volumes).astype(np.float32))
-            self.crush_threshold.from_numpy(crushing.crush_energy(
-                packing.volumes, crush.distribution_modulus, crush.finest_size, crush.surface_energy
-            ).astype(np.float32))
         self.set_parameters()
 
     def _allocate(self, n, nb):
@@ -100,13 +98,9 @@ class Model:
 
     def _upload(self, packing, mass, inertia, kin, consts):
         n = self.n_elements
-        self.rest_position.from_numpy(packing.positions.astype(np.float32))
-        self.radius.from_numpy(packing.radii.astype(np.float32))
-        self.mass.from_numpy(mass.astype(np.float32))
-        self.inertia.from_numpy(inertia.astype(np.float32))
-        self.inv_mass.from_numpy(np.where(kin, 0.0, 1.0 / mass).astype(np.float32))
-        self.inv_inertia.from_numpy(np.where(kin, 0.0, 1.0 / inertia).astype(np.float32))
-        self.kinematic.from_numpy(kin.astype(np.int32))
+        arrays = {"rest_position": packing.positions, "radius": packing.radii, "mass": mass, "inertia": inertia,
+                  "inv_mass": np.where(kin, 0.0, 1.0 / mass), "inv_inertia": np.where(kin, 0.0, 1.0 / inertia),
+                  "kinematic": kin, "bond_offset": np.zeros(n + 1), "bond_slot": np.zeros(0), "bond_pair": np.zeros((0, 2))}
         if self.n_bonds:
             pair = consts["pair"]
             ends = np.concatenate([pair[:, 0], pair[:, 1]])
@@ -114,15 +108,25 @@ class Model:
             order = np.lexsort((ids, ends))  # per element, bonds in index order: deterministic sums
             offset = np.zeros(n + 1, np.int32)
             np.cumsum(np.bincount(ends, minlength=n), out=offset[1:])
-            self.bond_offset.from_numpy(offset)
-            self.bond_slot.from_numpy(ids[order].astype(np.int32))
-            self.bond_pair.from_numpy(pair)
-            self.rest_offset.from_numpy((packing.positions[pair[:, 1]].astype(np.float64)
-                                         - packing.positions[pair[:, 0]]).astype(np.float32))
+            arrays.update(bond_offset=offset, bond_slot=ids[order], bond_pair=pair,
+                          rest_offset=(packing.positions[pair[:, 1]].astype(np.float64)
+                                       - packing.positions[pair[:, 0]]))
             for name in ("rest_length", "attach_i", "attach_j", "stiffness", "damping", "limit"):
-                getattr(self, name).from_numpy(consts[name])
-        else:
-            self.bond_offset.from_numpy(np.zeros(n + 1, np.int32))
+                arrays[name] = consts[name]
+        if self.crush is not None:
+            c = self.crush
+            arrays.update(volume=packing.volumes, element_size=np.cbrt(packing.volumes),
+                          crush_threshold=crushing.crush_energy(packing.volumes, c.distribution_modulus,
+                                                                c.finest_size, c.surface_energy))
+        self._write(arrays)
+
+    def _write(self, arrays: dict):
+        """Upload host arrays into the fields of the same names (one kernel launch; a bond
+        array shorter than its field leaves zeros after it) and keep them in `host`."""
+        dtypes = {name: WORD[getattr(self, name).dtype] for name in arrays}
+        arrays = {name: np.asarray(a, dtypes[name]) for name, a in arrays.items()}
+        write_fields(self, arrays, names=arrays)
+        self.host.update(arrays)
 
     def _derive(self, material):
         """The bond constants of `material` on this packing, and from them the stable step
@@ -164,8 +168,7 @@ class Model:
             raise ConfigError("set_material keeps the compiled contact law: contact_law must stay "
                               f"{self.material.contact_law!r} (got {material.contact_law!r}); build a new World.")
         consts = self._derive(material)
-        for name in ("stiffness", "damping", "limit"):
-            getattr(self, name).from_numpy(consts[name])
+        self._write({name: consts[name] for name in ("stiffness", "damping", "limit")})
         self.set_parameters()
 
     def set_parameters(self, gravity=None, youngs_modulus=None, restitution=None, friction=None,
@@ -209,4 +212,4 @@ class Model:
         """New per-bond multipliers p of the break limits, (B,) or None for p = 1; no recompile."""
         self.strength_scale = scale
         scale = np.ones(self.n_bonds) if scale is None else scale
-        self.limit.from_numpy(bondlib.break_limits(self.material, scale))
+        self._write({"limit": bondlib.break_limits(self.material, scale)})

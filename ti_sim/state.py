@@ -158,10 +158,3 @@ class State:
         for i in self.u:  # a reused slot starts with no contacts
             self.proj_slip[i, slot] = ti.math.vec3(0.0)
             self.proj_pair_force[i, slot] = ti.math.vec3(0.0)
-
-    def arrays(self, rest_position) -> dict:
-        """Element and projectile state as numpy arrays, positions absolute (one sync)."""
-        return {"x": rest_position + self.u.to_numpy(), "v": self.v.to_numpy(), "q": self.q.to_numpy(),
-                "w": self.w.to_numpy(), "bond_state": self.bond_state.to_numpy(),
-                "proj_x": self.proj_x.to_numpy(), "proj_v": self.proj_v.to_numpy(),
-                "proj_active": self.proj_active.to_numpy()}

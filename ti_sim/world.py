@@ -23,7 +23,7 @@ from .guards import Guards
 from .integrator import Integrator
 from .model import Model
 from .neighbors import NeighborGrid
-from .state import State
+from .state import LOG_FIELDS, State
 
 ENERGY_CHECK_SUBSTEPS = 128
 """Substeps between energy checks (at a frame's end): every frame when a frame is a full 1/30 s,
@@ -136,8 +136,7 @@ class World:
     def reset(self):
         """Back to the initial state: all bonds intact, no projectiles, t = 0."""
         s = self.state
-        for name, value in self.initial.items():
-            getattr(s, name).from_numpy(value)
+        write_fields(s, self.initial, names=self.initial)
         s.clear()
         self.grid.clear()
         self.guards.clear()
@@ -183,9 +182,8 @@ class World:
         m.relax(damping_rate)
         self.advance(duration)
         m.set_parameters()
-        s = self.state
-        settled = {"u": s.u.to_numpy(), "q": s.q.to_numpy(),
-                   "residual_speed": np.array(float(np.abs(s.v.to_numpy()).max()))}
+        now = read_fields(self.state, names=("u", "q", "v"))
+        settled = {"u": now["u"], "q": now["q"], "residual_speed": np.array(float(np.abs(now["v"]).max()))}
         self.set_initial(settled["u"], settled["q"])
         return settled
 
@@ -197,17 +195,16 @@ class World:
 
     def set_state(self, x=None, v=None, q=None, w=None):
         """Overwrite element state from numpy arrays (tests, prescribed kinematics)."""
-        s = self.state
         self.grid.invalidate()  # positions may jump: rebuild the neighbour lists
         self.guards.energy_budget = None
+        host = self.model.host
         # a kinematic element given a velocity does work on the object: no energy bound then
         if v is not None:
-            self.guards.driven = bool(np.any(np.asarray(v)[self.model.kinematic.to_numpy() == 1] != 0.0))
-        if x is not None:
-            s.u.from_numpy(np.ascontiguousarray(x - self.model.rest_position.to_numpy(), np.float32))
-        for name, value in (("v", v), ("q", q), ("w", w)):
-            if value is not None:
-                getattr(s, name).from_numpy(np.ascontiguousarray(value, np.float32))
+            self.guards.driven = bool(np.any(np.asarray(v)[host["kinematic"] == 1] != 0.0))
+        given = {name: np.asarray(value, np.float32) for name, value in
+                 (("u", None if x is None else np.asarray(x) - host["rest_position"]), ("v", v), ("q", q), ("w", w))
+                 if value is not None}
+        write_fields(self.state, given, names=given)
 
     def throw(self, projectile: Projectile):
         """Activate a projectile slot (the oldest one is reused when the pool is full)."""
@@ -299,17 +296,16 @@ class World:
         `count`, every break so far, and `truncated`, whether the log was too small for them."""
         s = self.state
         total = int(s.log_count[None])
-        count = min(total, s.log_capacity)
-        bond = s.log_bond.to_numpy()[:count]
-        time = s.log_time.to_numpy()[:count]
-        order = np.lexsort((bond, time))
-        return {"bond": bond[order], "mode": [bondlib.MODES[m - 1] for m in s.log_mode.to_numpy()[:count][order]],
-                "time": time[order], "position": s.log_position.to_numpy()[:count][order],
+        log = read_fields(s, dict.fromkeys(LOG_FIELDS, min(total, s.log_capacity)), names=LOG_FIELDS)
+        order = np.lexsort((log["log_bond"], log["log_time"]))
+        return {"bond": log["log_bond"][order], "mode": [bondlib.MODES[m - 1] for m in log["log_mode"][order]],
+                "time": log["log_time"][order], "position": log["log_position"][order],
                 "count": total, "truncated": total > s.log_capacity}
 
     def read_state(self) -> dict:
         """Element and projectile state as numpy arrays: x (absolute positions, m), v, q, w,
         bond_state, proj_x, proj_v, proj_active (one sync; not for the frame loop)."""
-        out = self.state.arrays(self.model.rest_position.to_numpy())
+        out = read_fields(self.state, names=("u", "v", "q", "w", "bond_state", "proj_x", "proj_v", "proj_active"))
+        out["x"] = self.model.host["rest_position"] + out.pop("u")
         out["bond_state"] = out["bond_state"][:self.n_bonds]
         return out
