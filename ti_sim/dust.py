@@ -263,18 +263,23 @@ class DustGrid(PressureProjection):
     def clear(self):
         """Back to the initial air: still, holding only the config's haze; sources and the
         ledger zeroed (the haze is booked as injected)."""
-        for f in (self.velocity, self.pressure, self.pressure_next,
-                  self.source_mass, self.source_momentum, self.solid, self.solid_velocity):
-            f.fill(0)
-        for f in (self.deposit_count, self.mass_injected, self.mass_removed_by_dissipation,
-                  self.mass_outflow, self.mass_advection_error):
-            f[None] = 0
         haze = float(self.config.haze)
-        self.density.fill(haze)
-        if haze > 0.0:
-            self.mass_injected[None] = haze * self.cell_volume * math.prod(self.dims)
-            self.deposit_count[None] = 1
+        self._clear(haze, haze * self.cell_volume * math.prod(self.dims), int(haze > 0.0))
         self.last_residual = 0.0
+
+    @ti.kernel
+    def _clear(self, haze: f32, haze_mass: f32, deposits: ti.i32):
+        # one kernel: field fills and Python-scope writes compile a kernel each
+        for f in ti.static((self.velocity, self.pressure, self.pressure_next, self.source_mass,
+                            self.source_momentum, self.solid, self.solid_velocity)):
+            for I in ti.grouped(f):
+                f[I] = ti.zero(f[I])
+        for I in ti.grouped(self.density):
+            self.density[I] = haze
+        for f in ti.static((self.mass_removed_by_dissipation, self.mass_outflow, self.mass_advection_error)):
+            f[None] = 0.0
+        self.mass_injected[None] = haze_mass
+        self.deposit_count[None] = deposits
 
     def snapshot(self) -> dict:
         """Every field of the grid and its last residual, on the host."""

@@ -182,31 +182,30 @@ class Model:
         e = restitution if restitution is not None else m.restitution
         if (e_young, e) != (self.contact_material.youngs_modulus, self.contact_material.restitution):
             self._bound_step(dataclasses.replace(m, youngs_modulus=e_young, restitution=e))
-        self.contact_omega_sqr[None] = (contacts.H_MAX / self.dt_max) ** 2
-        self.gravity[None] = gravity if gravity is not None else s.gravity
-        self.youngs_modulus[None] = e_young
-        self.restitution[None] = e
         if e != self._tabulated_restitution:
-            if self.material.contact_law == "hertz":
-                self.hertz_beta[None] = contacts.hertz_beta(e)
-            else:
-                self.contact_zeta_row.from_numpy(contacts.damping_row(e))
+            hertz = self.material.contact_law == "hertz"
+            self._contact_damping = ({"hertz_beta": contacts.hertz_beta(e)} if hertz
+                                     else {"contact_zeta_row": contacts.damping_row(e)})
             self._tabulated_restitution = e
-        self.friction[None] = friction if friction is not None else m.friction
         self.damping_rate = global_damping if global_damping is not None else s.global_damping
         """1/s, the global damping (a host copy: the energy guard reads it every substep)."""
-        self.global_damping[None] = self.damping_rate
-        self.sleep_speed[None] = s.sleep_speed
-        self.friction_slope[None] = bondlib.friction_slope(m.compressive_strength_ratio)
-        self.breakable[None] = 1
+        self._set_scalars(contact_omega_sqr=(contacts.H_MAX / self.dt_max) ** 2,
+                          gravity=gravity if gravity is not None else s.gravity, youngs_modulus=e_young,
+                          restitution=e, friction=friction if friction is not None else m.friction,
+                          global_damping=self.damping_rate, sleep_speed=s.sleep_speed,
+                          friction_slope=bondlib.friction_slope(m.compressive_strength_ratio), breakable=1,
+                          **self._contact_damping)
 
     def relax(self, damping_rate: float):
         """Settling: bonds unbreakable, global damping at `damping_rate` 1/s, no sleeping
         (damped motion is slow long before it has converged); set_parameters() ends it."""
-        self.breakable[None] = 0
         self.damping_rate = damping_rate
-        self.global_damping[None] = damping_rate
-        self.sleep_speed[None] = 0.0
+        self._set_scalars(breakable=0, global_damping=damping_rate, sleep_speed=0.0)
+
+    def _set_scalars(self, **values):
+        """Run-time parameters in one kernel launch (a Python-scope write to a field compiles
+        an accessor kernel per field, about 50 ms each in every process)."""
+        write_fields(self, values, names=values)
 
     def set_strength_scale(self, scale):
         """New per-bond multipliers p of the break limits, (B,) or None for p = 1; no recompile."""
