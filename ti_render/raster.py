@@ -5,6 +5,8 @@ shaded and resolved to the image, in Taichi for ti.cpu and ti.vulkan (int32 atom
 import numpy as np
 import taichi as ti
 
+from ti_sim.fields import HostValues
+
 from .color import linear_to_srgb, srgb_to_linear_host
 from .config import AMBIENT, SKY_HORIZON, SKY_ZENITH, SUN_DIRECTION, SUN_INTENSITY
 from .shadowmap import bilinear_lit
@@ -109,6 +111,10 @@ class Rasterizer:
         self._color_ground_a, self._color_ground_b = vec3(), vec3()
         self._sky_zenith, self._sky_horizon = vec3(), vec3()
 
+        self._settings = HostValues(self, (
+            "_color_surface", "_color_crack", "_color_sphere", "_color_ground_a", "_color_ground_b",
+            "_sky_zenith", "_sky_horizon", "_light_dir", "_light_intensity", "_ambient", "_shadow_softness",
+            "_shadow_center", "_shadow_radius", "_shadow_forward", "_shadow_right", "_shadow_up"))
         self.set_material_colors()
         self.set_sky()
         self._light_direction = _unit(SUN_DIRECTION)
@@ -122,17 +128,14 @@ class Rasterizer:
                             sphere=(0.75, 0.12, 0.10), ground_a=(0.62, 0.63, 0.64),
                             ground_b=(0.52, 0.53, 0.55)):
         """Colours in display (sRGB) space; stored linear for lighting."""
-        self._color_surface[None] = srgb_to_linear_host(surface)
-        self._color_crack[None] = srgb_to_linear_host(crack)
-        self._color_sphere[None] = srgb_to_linear_host(sphere)
-        self._color_ground_a[None] = srgb_to_linear_host(ground_a)
-        self._color_ground_b[None] = srgb_to_linear_host(ground_b)
+        self._settings.set(_color_surface=srgb_to_linear_host(surface), _color_crack=srgb_to_linear_host(crack),
+                           _color_sphere=srgb_to_linear_host(sphere), _color_ground_a=srgb_to_linear_host(ground_a),
+                           _color_ground_b=srgb_to_linear_host(ground_b))
 
     def set_sky(self, zenith=SKY_ZENITH, horizon=SKY_HORIZON):
         """Sky colours (linear RGB) at the zenith and the horizon; distant surfaces fade to
         the horizon colour (a dark room: both near black)."""
-        self._sky_zenith[None] = zenith
-        self._sky_horizon[None] = horizon
+        self._settings.set(_sky_zenith=zenith, _sky_horizon=horizon)
 
     def set_lighting(self, lighting):
         """The sun, ambient and sky of a config.Lighting (its spot is a Spotlight's)."""
@@ -142,9 +145,7 @@ class Rasterizer:
     def set_light(self, direction, intensity=SUN_INTENSITY, ambient=AMBIENT):
         """`direction` points from the scene towards the light (the sun)."""
         self._light_direction = _unit(direction)
-        self._light_dir[None] = self._light_direction.astype(np.float32)
-        self._light_intensity[None] = float(intensity)
-        self._ambient[None] = float(ambient)
+        self._settings.set(_light_dir=self._light_direction, _light_intensity=float(intensity), _ambient=float(ambient))
         self._update_shadow_frame()
 
     def set_shadow_bounds(self, center, radius):
@@ -154,7 +155,7 @@ class Rasterizer:
 
     def set_shadow_softness(self, texels):
         """Spacing of the 3x3 PCF taps in shadow texels (penumbra width)."""
-        self._shadow_softness[None] = float(texels)
+        self._settings.set(_shadow_softness=float(texels))
 
     def _update_shadow_frame(self):
         center, radius = self._shadow_bound
@@ -162,11 +163,8 @@ class Rasterizer:
         helper = np.array([0.0, 1.0, 0.0]) if abs(forward[1]) < 0.9 else np.array([1.0, 0.0, 0.0])
         right = _unit(np.cross(forward, helper))
         up = np.cross(right, forward)
-        self._shadow_center[None] = center.astype(np.float32)
-        self._shadow_radius[None] = radius
-        self._shadow_forward[None] = forward.astype(np.float32)
-        self._shadow_right[None] = right.astype(np.float32)
-        self._shadow_up[None] = up.astype(np.float32)
+        self._settings.set(_shadow_center=center, _shadow_radius=radius, _shadow_forward=forward,
+                           _shadow_right=right, _shadow_up=up)
 
     def triangles_drawn(self):
         """Triangles that survived culling/clipping and were rasterized last frame."""

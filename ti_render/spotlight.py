@@ -38,6 +38,8 @@ import math
 import numpy as np
 import taichi as ti
 
+from ti_sim.fields import HostValues
+
 from .shadowmap import bilinear_lit
 from .triangles import MODE_SPOT, TILE, TriangleRaster, perspective_poly
 
@@ -75,6 +77,7 @@ class Spotlight:
         self._right = ti.Vector.field(3, f32, ())
         self._up = ti.Vector.field(3, f32, ())
         self._params = ti.field(f32, 8)  # tan_half, cos_inner, cos_outer, I, bias, spread
+        self._settings = HostValues(self, ("_pos", "_fwd", "_right", "_up", "_params"))
         self.set(position, direction, cone_deg, softness_deg, intensity, depth_bias, pcf_spread)
         self._clear()
 
@@ -104,13 +107,9 @@ class Spotlight:
         u = np.cross(r, f)
         outer = min(self.cone_deg + self.softness_deg, 89.0)
         self.tan_half = math.tan(math.radians(min(outer * 1.02 + 0.5, 89.0)))
-        self._pos[None] = self.position.astype(np.float32)
-        self._fwd[None] = f.astype(np.float32)
-        self._right[None] = r.astype(np.float32)
-        self._up[None] = u.astype(np.float32)
         p = [self.tan_half, math.cos(math.radians(self.cone_deg)), math.cos(math.radians(outer)),
              self.intensity, self.depth_bias, self.pcf_spread, 0.0, 0.0]
-        self._params.from_numpy(np.array(p, np.float32))
+        self._settings.set(_pos=self.position, _fwd=f, _right=r, _up=u, _params=p)
 
     def edge_width_texels(self) -> float:
         """10-90 % width of the PCF lit fraction across a straight edge, in texels."""

@@ -165,3 +165,21 @@ def write_fields(obj, arrays: dict, names=None):
             array = padded
         full[name] = array
     _unpack(layout, layout.join(full))
+
+
+class HostValues:
+    """Fields of `owner` that the host sets (settings, run-time parameters), mirrored here
+    and uploaded together in one kernel launch on every `set` once each has a value (so a
+    build's setters upload once, at the end): a Python-scope write to a field compiles an
+    accessor kernel for it, 50-130 ms per field in every process."""
+
+    def __init__(self, owner, names):
+        self.owner, self.names, self.values = owner, tuple(names), {}
+
+    def set(self, **values):
+        unknown = set(values) - set(self.names)
+        if unknown:
+            raise KeyError(f"not among the host-set fields: {sorted(unknown)}")
+        self.values.update(values)
+        if len(self.values) == len(self.names):
+            write_fields(self.owner, self.values, names=self.names)

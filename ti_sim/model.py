@@ -33,7 +33,7 @@ import taichi as ti
 from . import bonds as bondlib
 from . import contacts, crushing
 from .config import ConfigError
-from .fields import WORD, write_fields
+from .fields import WORD, HostValues, write_fields
 
 
 @ti.data_oriented
@@ -95,6 +95,11 @@ class Model:
         self.sleep_speed = ti.field(f32, ())
         self.friction_slope = ti.field(f32, ())  # tan(phi) of the bonds' Mohr-Coulomb envelope
         self.breakable = ti.field(ti.i32, ())  # 0 while settling: bonds hold at any strain
+        damping = "hertz_beta" if self.material.contact_law == "hertz" else "contact_zeta_row"
+        self.parameters = HostValues(self, (
+            "gravity", "youngs_modulus", "restitution", damping, "contact_omega_sqr", "friction",
+            "global_damping", "sleep_speed", "friction_slope", "breakable"))
+        """The run-time parameters' host values (one upload for a change of any)."""
 
     def _upload(self, packing, mass, inertia, kin, consts):
         n = self.n_elements
@@ -189,7 +194,7 @@ class Model:
             self._tabulated_restitution = e
         self.damping_rate = global_damping if global_damping is not None else s.global_damping
         """1/s, the global damping (a host copy: the energy guard reads it every substep)."""
-        self._set_scalars(contact_omega_sqr=(contacts.H_MAX / self.dt_max) ** 2,
+        self.parameters.set(contact_omega_sqr=(contacts.H_MAX / self.dt_max) ** 2,
                           gravity=gravity if gravity is not None else s.gravity, youngs_modulus=e_young,
                           restitution=e, friction=friction if friction is not None else m.friction,
                           global_damping=self.damping_rate, sleep_speed=s.sleep_speed,
@@ -200,12 +205,7 @@ class Model:
         """Settling: bonds unbreakable, global damping at `damping_rate` 1/s, no sleeping
         (damped motion is slow long before it has converged); set_parameters() ends it."""
         self.damping_rate = damping_rate
-        self._set_scalars(breakable=0, global_damping=damping_rate, sleep_speed=0.0)
-
-    def _set_scalars(self, **values):
-        """Run-time parameters in one kernel launch (a Python-scope write to a field compiles
-        an accessor kernel per field, about 50 ms each in every process)."""
-        write_fields(self, values, names=values)
+        self.parameters.set(breakable=0, global_damping=damping_rate, sleep_speed=0.0)
 
     def set_strength_scale(self, scale):
         """New per-bond multipliers p of the break limits, (B,) or None for p = 1; no recompile."""
