@@ -99,7 +99,10 @@ def _copy_entry(entry: ti.template(), f: ti.template(), at, words: ti.template()
 def _copy(e, lo: ti.template(), hi: ti.template(), layout: ti.template(), words: ti.template(),
           pack: ti.template()):
     """Loop iteration e, which lies in one of the fields lo..hi-1: a binary search over the
-    fields that unrolls at compile time."""
+    fields that unrolls at compile time. One loop for all fields, since a loop per field is a
+    task per field and compiles 4x slower (2.6 s against 0.6 s for a World's state). Each
+    iteration copies one entry: a loop over the longest field testing `e < n_k` for every
+    field lost the writes past the first field's length to Taichi 1.7.4's optimiser."""
     if ti.static(hi - lo > 1):
         mid = ti.static((lo + hi) // 2)
         if e < layout.firsts[mid]:
