@@ -7,6 +7,7 @@ from scipy import stats
 
 from app.backend import init_taichi
 from ti_sim import crushing
+from ti_sim.fields import read_fields
 
 
 def gs_cdf_above_dust(x, m, x_dust, x_max):
@@ -72,9 +73,10 @@ def pillar_run():
     for _ in range(30):
         sim.step_frame(1 / 30)
         records.append(world.stats())
-    debris = {name: getattr(world.debris, name).to_numpy()[:records[-1].debris_alive]
-              for name in ("x", "v", "state", "mass", "size")}
-    debris["element_mass"] = world.model.mass.to_numpy().astype(np.float64)[world.state.alive.to_numpy() == 1].sum()
+    pool = read_fields(world.debris, names=("x", "v", "state", "mass", "size"))
+    debris = {name: value[:records[-1].debris_alive] for name, value in pool.items()}
+    alive = read_fields(world.state, names=("alive",))["alive"]
+    debris["element_mass"] = world.model.host["mass"].astype(np.float64)[alive == 1].sum()
     debris["dust_mass"] = float(world.state.mass_to_dust[None])
     yield world, records, debris
     ti.reset()

@@ -32,6 +32,7 @@ from app.backend import init_taichi
 init_taichi({arch!r}, log_level=ti.ERROR{f", cpu_max_num_threads={threads}" if threads else ""})
 from scenes import get_scene
 from ti_sim.build import build_simulation
+from ti_sim.fields import read_fields
 sim = build_simulation(get_scene({scene_name!r}), with_pieces=False)
 out = []
 for _ in range({frames}):
@@ -44,11 +45,13 @@ for _ in range({frames}):
         h.update(np.ascontiguousarray(log[key]).tobytes())
     if sim.debris is not None:
         live = min(int(sim.debris.count[None]), sim.debris.capacity)
+        pool = read_fields(sim.debris, names=("x", "v", "q", "size", "mass", "parent", "state"))
         for name in ("x", "v", "q", "size", "mass", "parent", "state"):
-            h.update(getattr(sim.debris, name).to_numpy()[:live].tobytes())
+            h.update(pool[name][:live].tobytes())
     if sim.dust is not None:
-        h.update(sim.dust.density.to_numpy().tobytes())
-        h.update(sim.dust.velocity.to_numpy().tobytes())
+        air = read_fields(sim.dust, names=("density", "velocity"))
+        h.update(air["density"].tobytes())
+        h.update(air["velocity"].tobytes())
         h.update(json.dumps(sim.dust.mass_balance(), sort_keys=True).encode())
     h.update(repr(sim.world.stats()).encode())
     out.append(h.hexdigest())
