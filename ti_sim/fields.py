@@ -13,7 +13,8 @@ from taichi.lang.field import Field
 from taichi.lang.matrix import MatrixField
 
 WORD = {ti.f32: np.float32, ti.i32: np.int32}
-"""The dtypes a packed field may have (32-bit: one word per component)."""
+"""The dtypes a packed field may have (32-bit: one word per component); its entries are
+scalars or vectors."""
 
 
 def fields_of(obj) -> dict:
@@ -40,8 +41,9 @@ class _Layout:
         self.names = tuple(sorted(fields))
         self.fields = tuple(fields[name] for name in self.names)
         for name, f in zip(self.names, self.fields):
-            if f.dtype not in WORD:
-                raise TypeError(f"field {name} has dtype {f.dtype}; only f32 and i32 fields can be packed")
+            if f.dtype not in WORD or (isinstance(f, MatrixField) and f.ndim != 1):
+                raise TypeError(f"field {name} ({f.dtype}, {element_shape(f)} per entry) cannot be packed: "
+                                "only f32 and i32 scalar and vector fields can")
         self.shapes = tuple(tuple(f.shape) + element_shape(f) for f in self.fields)
         self.sizes = tuple(_count(element_shape(f)) for f in self.fields)
         """words per entry"""
@@ -74,25 +76,21 @@ def _entry_index(flat, shape: ti.template()):
 
 
 @ti.func
-def _copy_word(component: ti.template(), dtype: ti.template(), at, words: ti.template(), pack: ti.template()):
-    """One 32-bit component to words[at] (pack) or back."""
-    if ti.static(pack):
-        words[at] = ti.bit_cast(component, ti.i32) if ti.static(dtype == ti.f32) else component
-    else:
-        component = ti.bit_cast(words[at], ti.f32) if ti.static(dtype == ti.f32) else words[at]
-
-
-@ti.func
 def _copy_entry(entry: ti.template(), f: ti.template(), at, words: ti.template(), pack: ti.template()):
-    """One field entry to words[at:at + size] (pack) or back, components row-major."""
+    """One field entry to words[at:at + size] (pack) or back (written out without helper
+    functions: Taichi's front end parses a function again at every call, and it runs for
+    every kernel of every process, cached or not)."""
     if ti.static(not isinstance(f, MatrixField)):
-        _copy_word(entry, f.dtype, at, words, pack)
-    elif ti.static(f.ndim == 1):
-        for c in ti.static(range(f.n)):
-            _copy_word(entry[c], f.dtype, at + c, words, pack)
+        if ti.static(pack):
+            words[at] = ti.bit_cast(entry, ti.i32) if ti.static(f.dtype == ti.f32) else entry
+        else:
+            entry = ti.bit_cast(words[at], ti.f32) if ti.static(f.dtype == ti.f32) else words[at]
     else:
-        for r, c in ti.static(ti.ndrange(f.n, f.m)):
-            _copy_word(entry[r, c], f.dtype, at + r * f.m + c, words, pack)
+        for c in ti.static(range(f.n)):
+            if ti.static(pack):
+                words[at + c] = ti.bit_cast(entry[c], ti.i32) if ti.static(f.dtype == ti.f32) else entry[c]
+            else:
+                entry[c] = ti.bit_cast(words[at + c], ti.f32) if ti.static(f.dtype == ti.f32) else words[at + c]
 
 
 @ti.func
