@@ -74,8 +74,8 @@ class FragmentMesh:
             self.piece_first_vertex = ti.field(ti.i32, n + 1)
             self.piece_first_triangle = ti.field(ti.i32, n + 1)
             self.piece_size = ti.field(ti.f32, n)  # m, cube root of the cell volume
-            uploads.update(piece_first_vertex=np.concatenate([[0], np.cumsum(np.bincount(owner, minlength=n))]),
-                           piece_first_triangle=np.concatenate([[0], np.cumsum(np.bincount(owner[tris[:, 0]], minlength=n))]),
+            first = lambda owners: np.concatenate([[0], np.cumsum(np.bincount(owners, minlength=n))])  # noqa: E731
+            uploads.update(piece_first_vertex=first(owner), piece_first_triangle=first(owner[tris[:, 0]]),
                            piece_size=np.cbrt(packing.volumes))
             self.debris_drawn = ti.field(ti.i32, ())
             self.debris_tri_count = ti.field(ti.i32, ())

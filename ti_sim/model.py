@@ -24,6 +24,9 @@ Fields (N elements, B bonds; float32 unless said, SI units):
 | stiffness, damping | (B, 4) | normal, shear, bending, twist: N/m, N/m, N m/rad, N m/rad; N s/m ... |
 | limit | (B, 4) | break limits: tensile strain, shear strain, bending and twist angle (rad) |
 | volume, element_size, crush_threshold | (N,) | crushing only: m^3, m, J |
+
+`host` holds read-only numpy copies of these fields as uploaded (exports and host checks read
+them there), `parameters` the run-time parameters' host values.
 """
 import dataclasses
 
@@ -105,7 +108,8 @@ class Model:
         n = self.n_elements
         arrays = {"rest_position": packing.positions, "radius": packing.radii, "mass": mass, "inertia": inertia,
                   "inv_mass": np.where(kin, 0.0, 1.0 / mass), "inv_inertia": np.where(kin, 0.0, 1.0 / inertia),
-                  "kinematic": kin, "bond_offset": np.zeros(n + 1), "bond_slot": np.zeros(0), "bond_pair": np.zeros((0, 2))}
+                  "kinematic": kin, "bond_offset": np.zeros(n + 1), "bond_slot": np.zeros(0),
+                  "bond_pair": np.zeros((0, 2))}
         if self.n_bonds:
             pair = consts["pair"]
             ends = np.concatenate([pair[:, 0], pair[:, 1]])
@@ -128,8 +132,9 @@ class Model:
     def _write(self, arrays: dict):
         """Upload host arrays into the fields of the same names (one kernel launch; a bond
         array shorter than its field leaves zeros after it) and keep them in `host`."""
-        dtypes = {name: WORD[getattr(self, name).dtype] for name in arrays}
-        arrays = {name: np.asarray(a, dtypes[name]) for name, a in arrays.items()}
+        arrays = {name: np.array(a, WORD[getattr(self, name).dtype]) for name, a in arrays.items()}
+        for a in arrays.values():
+            a.flags.writeable = False  # readers share them
         write_fields(self, arrays, names=arrays)
         self.host.update(arrays)
 
@@ -195,11 +200,11 @@ class Model:
         self.damping_rate = global_damping if global_damping is not None else s.global_damping
         """1/s, the global damping (a host copy: the energy guard reads it every substep)."""
         self.parameters.set(contact_omega_sqr=(contacts.H_MAX / self.dt_max) ** 2,
-                          gravity=gravity if gravity is not None else s.gravity, youngs_modulus=e_young,
-                          restitution=e, friction=friction if friction is not None else m.friction,
-                          global_damping=self.damping_rate, sleep_speed=s.sleep_speed,
-                          friction_slope=bondlib.friction_slope(m.compressive_strength_ratio), breakable=1,
-                          **self._contact_damping)
+                            gravity=gravity if gravity is not None else s.gravity, youngs_modulus=e_young,
+                            restitution=e, friction=friction if friction is not None else m.friction,
+                            global_damping=self.damping_rate, sleep_speed=s.sleep_speed,
+                            friction_slope=bondlib.friction_slope(m.compressive_strength_ratio), breakable=1,
+                            **self._contact_damping)
 
     def relax(self, damping_rate: float):
         """Settling: bonds unbreakable, global damping at `damping_rate` 1/s, no sleeping

@@ -201,9 +201,9 @@ class World:
         # a kinematic element given a velocity does work on the object: no energy bound then
         if v is not None:
             self.guards.driven = bool(np.any(np.asarray(v)[host["kinematic"] == 1] != 0.0))
-        given = {name: np.asarray(value, np.float32) for name, value in
-                 (("u", None if x is None else np.asarray(x) - host["rest_position"]), ("v", v), ("q", q), ("w", w))
-                 if value is not None}
+        u = None if x is None else np.asarray(x) - host["rest_position"]
+        given = {name: np.asarray(value, np.float32)
+                 for name, value in (("u", u), ("v", v), ("q", q), ("w", w)) if value is not None}
         write_fields(self.state, given, names=given)
 
     def throw(self, projectile: Projectile):
