@@ -169,12 +169,12 @@ def light_stride_rows(ti, grid):
     for stride in (1, 2, 4, 8, 16):
         config = VolumeConfig(light_stride=stride)
         vol = VolumeRenderer((8, 8), grid, config=config)
-        vol._light(l)
+        vol.key_light.sweep(l)
         ti.sync()
         times = []
         for _ in range(REPEATS):
             t0 = time.perf_counter()
-            vol._light(l)
+            vol.key_light.sweep(l)
             ti.sync()
             times.append((time.perf_counter() - t0) * 1e3)
         err = np.abs(vol.light_transmittance.to_numpy() - np.exp(-config.extinction * tau))

@@ -186,7 +186,7 @@ def test_light_sweep_matches_closed_form(arch, light):
     default = VolumeConfig().light_stride
     for stride in (1, default, 16):
         vol = VolumeRenderer((8, 8), grid, config=VolumeConfig(light_stride=stride))
-        vol._light(l.astype(np.float32))   # the light pass alone (render() runs it first)
+        vol.key_light.sweep(l.astype(np.float32))   # the light pass alone (render() runs it first)
         err = np.abs(vol.light_transmittance.to_numpy() - expected)
         errors[stride] = (float(err.max()), float(err.mean()))
     print(f"light {light}: (max, mean) error by stride {errors}")

@@ -31,8 +31,8 @@ Same lighting.
 Lighting (both methods). Single scattering from a directional key light (`light_dir` points
 from the scene towards the light, as Rasterizer.set_light) with the dust's own shadowing:
 each frame the light transmittance per cell (`light_transmittance`) is swept slice by slice
-along the light's dominant axis from the lit face inwards (each slice from the one before
-it, bilinearly; O(cells)); samples read it trilinearly. Henyey-Greenstein phase (normalised so that the isotropic phase is 1), plus
+along the light's dominant axis from the lit face inwards (ti_render/key_light.py); samples
+read it trilinearly. Henyey-Greenstein phase (normalised so that the isotropic phase is 1), plus
 an ambient term. A sample segment of optical depth dtau = sigma_t * rho * ds adds
 T * (1 - exp(-dtau)) * albedo * colour * (I * T_light * phase + ambient) and multiplies T by
 exp(-dtau). The image is converted sRGB -> linear, composited as bg * T + L, and converted
@@ -53,6 +53,7 @@ from ti_sim.grid_sample import trilinear
 
 from .block_rays import BlockRays
 from .color import linear_to_srgb, srgb_to_linear
+from .key_light import KeyLightSweep
 from .config import SUN_DIRECTION
 
 f32, i32 = ti.f32, ti.i32
@@ -166,7 +167,8 @@ class VolumeRenderer:
             if self.downsample > 1 else None
         self.brick_max = ti.field(f32, self.nbricks)
         self.brick_occupied = ti.field(i32, self.nbricks)
-        self.light_transmittance = ti.field(f32, self.dims)
+        self.key_light = KeyLightSweep(grid, self.config)
+        self.light_transmittance = self.key_light.transmittance
         self.spot_transmittance = ti.field(f32, self.dims)   # dust's shadowing of the spot
         self.hull_lo = ti.Vector.field(3, i32, ())   # brick index range of non-empty bricks
         self.hull_hi = ti.Vector.field(3, i32, ())
@@ -249,71 +251,6 @@ class VolumeRenderer:
                 for a in ti.static(range(3)):
                     ti.atomic_min(self.hull_lo[None][a], b[a])
                     ti.atomic_max(self.hull_hi[None][a], b[a])
-
-    @ti.func
-    def _slice_lerp(self, k: ti.template(), s, fi, fj):
-        """(light transmittance, density) bilinear at in-slice point (fi, fj) (cell-centre
-        units) of slice s along axis k; points outside the grid are clean lit air (1, 0)."""
-        a1 = ti.static((k + 1) % 3)
-        a2 = ti.static((k + 2) % 3)
-        T, rho = 1.0, 0.0
-        if 0 <= s < ti.static(self.dims[k]):
-            i0 = ti.cast(ti.floor(fi), i32)
-            j0 = ti.cast(ti.floor(fj), i32)
-            wi = fi - i0
-            wj = fj - j0
-            T = 0.0
-            for di, dj in ti.static(ti.ndrange(2, 2)):
-                w = (wi if di == 1 else 1.0 - wi) * (wj if dj == 1 else 1.0 - wj)
-                ii, jj = i0 + di, j0 + dj
-                if 0 <= ii < ti.static(self.dims[a1]) and 0 <= jj < ti.static(self.dims[a2]):
-                    c = ivec3(0)
-                    c[k], c[a1], c[a2] = s, ii, jj
-                    T += w * self.light_transmittance[c]
-                    rho += w * self.grid.density[c]
-                else:
-                    T += w
-        return T, ti.static(self.config.density_scale) * rho
-
-    @ti.kernel
-    def _light_slice(self, l: vec3, k: ti.template(), s: i32, step: i32):
-        """Light transmittance of slice s (cells with index s along axis k): march m =
-        config.light_stride slices towards the light (ds = h / |l_k| per slice, trapezoid
-        rule on the density where the ray crosses each slice) and multiply by the
-        transmittance already swept at the slice where it stops. Light enters through the
-        grid's faces with T = 1."""
-        a1 = ti.static((k + 1) % 3)
-        a2 = ti.static((k + 2) % 3)
-        m = ti.static(self.config.light_stride)
-        lk = ti.abs(l[k])
-        ds = ti.static(self.h) / lk
-        sig = ti.static(self.config.extinction)
-        for i, j in ti.ndrange(ti.static(self.dims[a1]), ti.static(self.dims[a2])):
-            c = ivec3(0)
-            c[k], c[a1], c[a2] = s, i, j
-            rho = ti.static(self.config.density_scale) * self.grid.density[c]
-            tau = 0.0
-            T_end = 1.0
-            for n in ti.static(range(1, m + 1)):
-                T_n, rho_n = self._slice_lerp(k, s + n * step, i + n * l[a1] / lk,
-                                              j + n * l[a2] / lk)
-                tau += 0.5 * (rho + rho_n) * ds
-                rho = rho_n
-                T_end = T_n
-            self.light_transmittance[c] = T_end * ti.exp(-sig * tau)
-
-    def _light(self, l):
-        """Per-cell transmittance of the dust towards the key light: one sweep of slices
-        along the light's dominant axis, from the lit face inwards, each slice from those
-        already done (O(cells * light_stride), where marching from every cell to the
-        boundary would be O(cells * cells per side))."""
-        k = int(np.argmax(np.abs(l)))
-        step = 1 if l[k] > 0 else -1
-        n = self.dims[k]
-        order = range(n - 1, -1, -1) if step > 0 else range(n)
-        lv = vec3(*l)
-        for s in order:
-            self._light_slice(lv, k, s, step)
 
     @ti.kernel
     def _spot_light(self, spot: ti.template()):
@@ -592,7 +529,7 @@ class VolumeRenderer:
         if int(self.bricks_nonempty[None]) == 0:
             self._clear()
             return
-        self._light(l)
+        self.key_light.sweep(l)
         spot = 0 if spotlight is None else spotlight
         if spotlight is not None:
             self._spot_light(spotlight)
