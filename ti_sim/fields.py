@@ -51,7 +51,8 @@ class _Layout:
         self.firsts = tuple(int(x) for x in np.cumsum([0] + [_count(f.shape) for f in self.fields]))
 
     def split(self, buffer: np.ndarray) -> dict:
-        return {name: buffer[start:start + _count(shape)].view(WORD[f.dtype]).reshape(shape).copy()
+        """Each field's array, a view into `buffer`."""
+        return {name: buffer[start:start + _count(shape)].view(WORD[f.dtype]).reshape(shape)
                 for name, f, shape, start in zip(self.names, self.fields, self.shapes, self.offsets)}
 
     def join(self, arrays: dict) -> np.ndarray:
@@ -142,14 +143,16 @@ def _layout_of(obj, names=None) -> _Layout:
 
 
 def read_fields(obj, used: dict | None = None, names=None) -> dict:
-    """numpy copies of obj's fields (or of those named); `used` {name: n} keeps only the
-    first n rows of a pool (the rows past n are never read before they are written)."""
+    """numpy copies of obj's fields (or of those named), views into one fresh buffer; `used`
+    {name: n} keeps only the first n rows of a pool (copied out, so a timeline that keeps
+    them does not keep the whole pool; the rows past n are never read before they are
+    written)."""
     layout = _layout_of(obj, names)
     words = np.empty(layout.offsets[-1], np.int32)
     _pack(layout, words)
     out = layout.split(words)
     for name, n in (used or {}).items():
-        out[name] = out[name][:max(n, 0)]
+        out[name] = out[name][:max(n, 0)].copy()
     return out
 
 
