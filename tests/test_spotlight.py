@@ -90,6 +90,55 @@ def test_shadow_map_depth(arch):
     assert np.allclose(d[:, -3:], LIGHT[1] - OCC_Y, atol=1e-4)
 
 
+def test_spheres_in_the_shadow_map_match_ray_casting(arch):
+    """Balls off the spot's axis, one reaching past the map's edge, drawn by add_spheres
+    (only the texels in each ball's footprint are tested) against a float64 ray cast of
+    every texel: the nearest light view depth where a texel's ray enters a ball, FAR where it
+    misses them all. A slot of radius 0 (an unused projectile) on a texel's ray draws
+    nothing. Texels whose ray grazes a ball within 1e-4 of its radius are not compared."""
+    res, position = 96, np.array([0.5, 4.0, -0.3])
+    spot = Spotlight(position, (0.1, -1.0, 0.2), cone_deg=35.0, softness_deg=5.0, shadow_res=res)
+    tan_half = spot.tan_half
+    forward = spot.direction
+    helper = np.array([0.0, 1.0, 0.0]) if abs(forward[1]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    right = np.cross(forward, helper)
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    # (slope along right, slope along up, light view depth, radius); the third reaches past
+    # the map's right edge, the last is an unused slot straight ahead of the light
+    placed = [(0.2, 0.3, 3.0, 0.4), (-0.4, -0.1, 3.5, 0.25), (0.97 * tan_half, -0.2, 3.0, 0.5), (0.0, 0.0, 2.0, 0.0)]
+    balls = np.array([[*(position + z * (forward + a * right + b * up)), r] for a, b, z, r in placed])
+    center = ti.Vector.field(3, ti.f32, len(balls))
+    radius = ti.field(ti.f32, len(balls))
+    center.from_numpy(balls[:, :3].astype(np.float32))
+    radius.from_numpy(balls[:, 3].astype(np.float32))
+    spot.render_shadow(*occluder_fields(), 0)   # clears the map
+    spot.add_spheres(center, radius, len(balls))
+    got = spot.depth_map()
+
+    slope = ((np.arange(res) + 0.5) / res * 2.0 - 1.0) * tan_half
+    rays = forward + slope[:, None, None] * right + slope[None, :, None] * up
+    rays /= np.linalg.norm(rays, axis=-1, keepdims=True)
+    want = np.full((res, res), np.inf)
+    grazing = np.zeros((res, res), bool)
+    for c, r in zip(balls[:, :3], balls[:, 3]):
+        if r <= 0.0:
+            continue
+        oc = position - c
+        b = rays @ oc
+        disc = b * b - (oc @ oc - r * r)
+        grazing |= np.abs(disc) < 2e-4 * r * r
+        hit = disc >= 0.0
+        t = -b - np.sqrt(np.where(hit, disc, 0.0))
+        want = np.where(hit & (t > 0), np.minimum(want, t * (rays @ forward)), want)
+    compare = ~grazing
+    assert np.isfinite(want[compare]).sum() > 200, "the balls should cover texels"
+    assert (np.isfinite(want) & (np.arange(res)[:, None] == res - 1)).any(), "a ball should reach the map's edge"
+    missed = compare & np.isfinite(want)
+    assert np.allclose(got[missed], want[missed], rtol=1e-4), "ball depths differ from the ray cast"
+    assert np.all(got[compare & ~np.isfinite(want)] == np.float32(FAR)), "texels off every ball must stay empty"
+
+
 def test_spot_shafts_lit_shadowed_soft(arch):
     grid, cam, spot = setup()
     vol, _, _, off_img, off_L, on_img, on_L = render_pair(grid, cam, spot)

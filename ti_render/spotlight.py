@@ -14,8 +14,8 @@ stored with atomic_min on the float bits (positive floats order like their bits)
 queue holds QUEUE_MAP_FILLS full-map coverings plus one tile per triangle; triangles past it
 are skipped and counted in `triangles_skipped` (`items_queued`, `items_written` and
 `queue_capacity` say how full it was). `add_spheres(center, radius, n)` adds analytic spheres
-by intersecting every texel's ray with them (call it after render_shadow, which clears the
-map).
+(those of radius > 0) by intersecting with them the rays of the texels inside their
+footprints (call it after render_shadow, which clears the map).
 
 Surfaces (`@ti.func irradiance(p, normal)`): I * max(n . l, 0) * visibility at p lifted
 along the normal by 1.5 texels; the rasterizer adds it, so fragments' shadows on the ground
@@ -72,6 +72,8 @@ class Spotlight:
         n = self.shadow_res
         self.depth_bits = ti.field(i32, (n, n))
         self._triangles = None   # the depth pass, sized by the first render_shadow
+        self._sphere_index = self._sphere_box = None  # add_spheres' balls in use, sized by its first call
+        self._spheres_used = ti.field(i32, ())
         self._pos = ti.Vector.field(3, f32, ())
         self._fwd = ti.Vector.field(3, f32, ())
         self._right = ti.Vector.field(3, f32, ())
@@ -161,6 +163,9 @@ class Spotlight:
     def add_spheres(self, center, radius, n_spheres):
         n = int(max(0, min(int(n_spheres), center.shape[0])))
         if n > 0:
+            if self._sphere_box is None or self._sphere_box.shape[0] < center.shape[0]:
+                self._sphere_index = ti.field(i32, center.shape[0])
+                self._sphere_box = ti.Vector.field(4, i32, center.shape[0])
             self._spheres(center, radius, n)
 
     def depth_map(self) -> np.ndarray:
@@ -215,27 +220,64 @@ class Spotlight:
     def _store(self, px, py, w, t, mode: ti.template()):
         ti.atomic_min(self.depth_bits[px, py], ti.bit_cast(1.0 / w, i32))
 
+    @ti.func
+    def _footprint(self, center, r):
+        """Texel bounds (x0, y0, x1, y1) of the sphere at `center` with radius r > 0 (the
+        whole map when the light is inside or beside it): along each map axis the rays that
+        touch it lie between the two tangents from the light in the plane of that axis and
+        forward, at angles theta_c -/+ asin(r / d) (plus a texel for rounding)."""
+        q = self._to_view(center)
+        res = ti.static(self.shadow_res)
+        box = ti.Vector([0, 0, res - 1, res - 1])
+        for a in ti.static(range(2)):
+            d = ti.sqrt(q[a] * q[a] + q.z * q.z)
+            if d > r * 1.001 and q.z > 0.0:
+                half = ti.asin(r / d)
+                centre = ti.atan2(q[a], q.z)
+                if ti.abs(centre) + half < 1.5:  # both tangents in front: finite slopes
+                    lo = ti.tan(centre - half) / self._params[0]
+                    hi = ti.tan(centre + half) / self._params[0]
+                    # texel i's ray has slope ((i + 0.5) / res * 2 - 1) * tan_half
+                    first = ti.cast(ti.floor((lo + 1.0) * 0.5 * res - 0.5), i32) - 1
+                    last = ti.cast(ti.ceil((hi + 1.0) * 0.5 * res - 0.5), i32) + 1
+                    box[a] = ti.max(ti.min(first, res), 0)
+                    box[a + 2] = ti.min(ti.max(last, -1), res - 1)
+        return box
+
     @ti.kernel
     def _spheres(self, center: ti.template(), radius: ti.template(), n: i32):
+        # The balls in use (radius > 0) are listed first with their texel bounds, so a texel
+        # tests only the balls whose bounds hold it, and most test none.
+        for _ in range(1):
+            used = 0
+            for k in range(n):
+                if radius[k] > 0.0:
+                    self._sphere_index[used] = k
+                    self._sphere_box[used] = self._footprint(center[k], radius[k])
+                    used += 1
+            self._spheres_used[None] = used
         res = ti.static(float(self.shadow_res))
         for i, j in self.depth_bits:
-            sx = ((i + 0.5) / res * 2.0 - 1.0) * self._params[0]
-            sy = ((j + 0.5) / res * 2.0 - 1.0) * self._params[0]
-            ray = self._fwd[None] + self._right[None] * sx + self._up[None] * sy
-            dn = ray.normalized()
             best = ti.bit_cast(self.depth_bits[i, j], f32)
-            for k in range(n):
-                oc = self._pos[None] - center[k]
-                bq = oc.dot(dn)
-                cq = oc.dot(oc) - radius[k] * radius[k]
-                disc = bq * bq - cq
-                if disc >= 0.0:
-                    s = ti.sqrt(disc)
-                    t = -bq - s
-                    if t < 0.0:
-                        t = -bq + s
-                    if t > 0.0:
-                        best = ti.min(best, t * dn.dot(self._fwd[None]))
+            for u in range(self._spheres_used[None]):
+                box = self._sphere_box[u]
+                if box[0] <= i <= box[2] and box[1] <= j <= box[3]:
+                    k = self._sphere_index[u]
+                    sx = ((i + 0.5) / res * 2.0 - 1.0) * self._params[0]
+                    sy = ((j + 0.5) / res * 2.0 - 1.0) * self._params[0]
+                    ray = self._fwd[None] + self._right[None] * sx + self._up[None] * sy
+                    dn = ray.normalized()
+                    oc = self._pos[None] - center[k]
+                    bq = oc.dot(dn)
+                    cq = oc.dot(oc) - radius[k] * radius[k]
+                    disc = bq * bq - cq
+                    if disc >= 0.0:
+                        s = ti.sqrt(disc)
+                        t = -bq - s
+                        if t < 0.0:
+                            t = -bq + s
+                        if t > 0.0:
+                            best = ti.min(best, t * dn.dot(self._fwd[None]))
             self.depth_bits[i, j] = ti.bit_cast(best, i32)
 
     # ------------------------------------------------------------------ lookup
