@@ -7,6 +7,11 @@ import taichi as ti
 
 f32, i32 = ti.f32, ti.i32
 
+RBGS_ITERATIONS_PER_LAUNCH = 4
+"""Red-black iterations run by one kernel launch, its 8 sweeps back to back on the device: on
+the CPU a launch from Python costs about what a sweep of the scenes' grids does (40 iterations
+a frame were 80 launches)."""
+
 
 class PressureProjection:
     def project(self, iterations: int | None = None, solver: str | None = None,
@@ -24,7 +29,10 @@ class PressureProjection:
         self._enforce_boundaries()
         self._compute_divergence(self.divergence_max_before)
         if solver == "rbgs":
-            for _ in range(iterations):
+            launches, rest = divmod(iterations, RBGS_ITERATIONS_PER_LAUNCH)
+            for _ in range(launches):
+                self._rbgs_iterations()
+            for _ in range(rest):
                 self._rbgs_sweep(0)
                 self._rbgs_sweep(1)
         else:
@@ -123,8 +131,8 @@ class PressureProjection:
                 value = self._relaxed(src, c)
             dst[c] = value
 
-    @ti.kernel
-    def _rbgs_sweep(self, colour: i32):
+    @ti.func
+    def _rbgs_colour(self, colour):
         # cells of one colour only read the other colour: the in-place update is race-free
         for c in ti.grouped(self.density):
             if (c[0] + c[1] + c[2]) % 2 == colour:
@@ -132,6 +140,16 @@ class PressureProjection:
                 if self.solid[c] == 0:
                     value = self._relaxed(self.pressure, c)
                 self.pressure[c] = value
+
+    @ti.kernel
+    def _rbgs_sweep(self, colour: i32):
+        self._rbgs_colour(colour)
+
+    @ti.kernel
+    def _rbgs_iterations(self):
+        for _ in ti.static(range(RBGS_ITERATIONS_PER_LAUNCH)):
+            self._rbgs_colour(0)
+            self._rbgs_colour(1)
 
     @ti.kernel
     def _subtract_gradient(self):
