@@ -19,20 +19,27 @@ MODE_SPOT = 3    # perspective light depth into a Spotlight's shadow map, both w
 
 
 @ti.func
-def _edge(ax, ay, bx, by, px, py):
-    """Edge function of a->b at p, evaluated from a canonical endpoint order.
+def _edge_setup(ax, ay, bx, by):
+    """The edge a->b as the pixel test evaluates it: (lx, ly, dx, dy, sign, top_left), its
+    endpoints in a canonical order (the lower x, then y, first), their differences, the sign
+    that undoes the swap, and whether the edge passes the top-left fill rule.
 
-    The two triangles sharing an edge see it with opposite direction; ordering
-    the endpoints first makes their values exact negatives of each other, so
-    a pixel on the shared edge is never claimed by both or by neither.
-    """
+    The two triangles sharing an edge see it with opposite direction; ordering the endpoints
+    first makes their edge values exact negatives of each other, so a pixel on the shared
+    edge is never claimed by both or by neither. The setup is per triangle, the test
+    (`_edge_at`) per pixel."""
     swap = (ax > bx) | ((ax == bx) & (ay > by))
     lx = ti.select(swap, bx, ax)
     ly = ti.select(swap, by, ay)
     hx = ti.select(swap, ax, bx)
     hy = ti.select(swap, ay, by)
-    e = (hx - lx) * (py - ly) - (hy - ly) * (px - lx)
-    return ti.select(swap, -e, e)
+    return lx, ly, hx - lx, hy - ly, ti.select(swap, -1.0, 1.0), _is_top_left(ax, ay, bx, by)
+
+
+@ti.func
+def _edge_at(edge, px, py):
+    lx, ly, dx, dy, sign, _ = edge
+    return sign * (dx * (py - ly) - dy * (px - lx))
 
 
 @ti.func
@@ -247,23 +254,28 @@ class TriangleRaster:
             self._deferred_in[k] = self._deferred_out[k]
 
     @ti.func
-    def _raster_pixel(self, target: ti.template(), t, s: ti.template(), px, py, mode: ti.template()):
+    def _raster_row(self, target: ti.template(), t, s: ti.template(), ox, px_last, py, mode: ti.template()):
+        """Sub-triangle s of triangle t on pixels ox .. min(ox + TILE - 1, px_last) of row py."""
         a = self._tri_poly[t, 3 * s]
         b = self._tri_poly[t, 3 * s + 1]
         c = self._tri_poly[t, 3 * s + 2]
-        fx = px + 0.5
-        fy = py + 0.5
         # Each weight belongs to the vertex opposite its edge.
-        ea = _edge(b.x, b.y, c.x, c.y, fx, fy)
-        eb = _edge(c.x, c.y, a.x, a.y, fx, fy)
-        ec = _edge(a.x, a.y, b.x, b.y, fx, fy)
-        if _covers(ea, _is_top_left(b.x, b.y, c.x, c.y)) & \
-                _covers(eb, _is_top_left(c.x, c.y, a.x, a.y)) & \
-                _covers(ec, _is_top_left(a.x, a.y, b.x, b.y)):
-            total = ea + eb + ec
-            if total > 0.0:
-                w = (ea * a.z + eb * b.z + ec * c.z) / total
-                target._store(px, py, w, t, mode)
+        edge_a = _edge_setup(b.x, b.y, c.x, c.y)
+        edge_b = _edge_setup(c.x, c.y, a.x, a.y)
+        edge_c = _edge_setup(a.x, a.y, b.x, b.y)
+        fy = py + 0.5
+        for dx in ti.static(range(TILE)):
+            px = ox + dx
+            if px <= px_last:
+                fx = px + 0.5
+                ea = _edge_at(edge_a, fx, fy)
+                eb = _edge_at(edge_b, fx, fy)
+                ec = _edge_at(edge_c, fx, fy)
+                if _covers(ea, edge_a[5]) & _covers(eb, edge_b[5]) & _covers(ec, edge_c[5]):
+                    total = ea + eb + ec
+                    if total > 0.0:
+                        w = (ea * a.z + eb * b.z + ec * c.z) / total
+                        target._store(px, py, w, t, mode)
 
     @ti.kernel
     def raster(self, target: ti.template(), mode: ti.template()):
@@ -276,9 +288,6 @@ class TriangleRaster:
             py = origin // ORIGIN_STRIDE + row
             if py <= bbox[3]:
                 mask = self._tri_mask[t]
-                for dx in ti.static(range(TILE)):
-                    px = ox + dx
-                    if px <= bbox[2]:
-                        for s in ti.static(range(2)):
-                            if (mask >> s) & 1:
-                                self._raster_pixel(target, t, s, px, py, mode)
+                for s in ti.static(range(2)):
+                    if (mask >> s) & 1:
+                        self._raster_row(target, t, s, ox, bbox[2], py, mode)
