@@ -170,8 +170,8 @@ class Shot:
         w, frag = self.world, self.fragments
         if self.spotlight is not None:
             self.spotlight.render_shadow(frag.vertices, frag.triangles, frag.triangle_material,
-                                         frag.capacity_triangles)
-            self.spotlight.add_spheres(w.state.proj_x, w.state.proj_radius, w.n_projectiles)
+                                         frag.capacity_triangles,
+                                         spheres=(w.state.proj_x, w.state.proj_radius, w.n_projectiles))
         self.raster.render(self.camera, frag.vertices, frag.triangles, frag.triangle_material,
                            frag.capacity_triangles, w.state.proj_x, w.state.proj_radius, w.n_projectiles,
                            spotlight=self.spotlight)

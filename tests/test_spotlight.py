@@ -14,6 +14,7 @@ import pytest
 import taichi as ti
 
 from ti_render.camera import Camera
+from ti_render.shadowmap import ShadowTiles, pcf_lit
 from ti_render.spotlight import FAR, Spotlight
 from ti_render.volume import VolumeRenderer
 
@@ -137,6 +138,42 @@ def test_spheres_in_the_shadow_map_match_ray_casting(arch):
     missed = compare & np.isfinite(want)
     assert np.allclose(got[missed], want[missed], rtol=1e-4), "ball depths differ from the ray cast"
     assert np.all(got[compare & ~np.isfinite(want)] == np.float32(FAR)), "texels off every ball must stay empty"
+
+
+def test_tiled_filter_equals_the_full_filter(arch):
+    """ShadowTiles.pcf against pcf_lit at 20,000 receivers over a map of occluders at many
+    depths (some texels empty): the same lit fraction within 1e-6 everywhere, map edges and
+    spreads of 0.5-3 texels included, with most receivers decided by the tiles alone (the
+    receivers are drawn near and far from the occluders, as surfaces and dust are)."""
+    res, n = 100, 20_000   # not a multiple of the tile side: partial tiles at the edges
+    rng = np.random.default_rng(4)
+    depth = np.full((res, res), FAR, np.float32)
+    for _ in range(40):   # boxes of constant depth
+        x0, y0 = rng.integers(0, res, 2)
+        w, h = rng.integers(2, 30, 2)
+        depth[x0:x0 + w, y0:y0 + h] = rng.uniform(1.0, 10.0)
+    bits = ti.field(ti.i32, (res, res))
+    bits.from_numpy(depth.view(np.int32))
+    tiles = ShadowTiles(res)
+    tiles.update(bits)
+    probe = np.stack([rng.uniform(-2, res + 2, n), rng.uniform(-2, res + 2, n), rng.uniform(0.5, 3.0, n),
+                      rng.uniform(0.5, 11.0, n)], 1).astype(np.float32)
+    queries = ti.Vector.field(4, ti.f32, n)
+    queries.from_numpy(probe)
+    tiled, full = ti.field(ti.f32, n), ti.field(ti.f32, n)
+
+    @ti.kernel
+    def look():
+        for k in queries:
+            x, y, spread, ref = queries[k]
+            tiled[k] = tiles.pcf(bits, x, y, spread, ref)
+            full[k] = pcf_lit(bits, res, x, y, spread, ref)
+
+    look()
+    a, b = tiled.to_numpy(), full.to_numpy()
+    assert np.max(np.abs(a - b)) <= 1e-6, f"tiled and full filters differ by {np.max(np.abs(a - b)):.2e}"
+    exact = np.mean((a == 0.0) | (a == 1.0))
+    assert 0.3 < exact < 1.0, f"{exact:.0%} of the receivers fully lit or shadowed: the test should hold both kinds"
 
 
 def test_spot_shafts_lit_shadowed_soft(arch):

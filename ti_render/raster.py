@@ -9,7 +9,7 @@ from ti_sim.fields import HostValues
 
 from .color import linear_to_srgb, srgb_to_linear_host
 from .config import AMBIENT, SKY_HORIZON, SKY_ZENITH, SUN_DIRECTION, SUN_INTENSITY
-from .shadowmap import bilinear_lit
+from .shadowmap import pcf_lit
 from .triangles import MODE_DEPTH, MODE_ID, MODE_SHADOW, ORIGIN_STRIDE, TILE, TriangleRaster, \
     perspective_poly
 
@@ -290,10 +290,7 @@ class Rasterizer:
         lift = SHADOW_NORMAL_OFFSET + (spread + SHADOW_SLOPE_REACH) * sin_theta
         q = self._light_space(pos + normal * (lift * texel))
         ref = q.z - SHADOW_DEPTH_BIAS * texel
-        lit = 0.0
-        for a, b in ti.static(ti.ndrange((-1, 2), (-1, 2))):
-            lit += bilinear_lit(self._shadow_bits, self.shadow_res, q.x + a * spread, q.y + b * spread, ref)
-        return lit / 9.0
+        return pcf_lit(self._shadow_bits, self.shadow_res, q.x, q.y, spread, ref)
 
     @ti.func
     def _sky(self, dir_y):

@@ -5,7 +5,7 @@ depth map (square, `shadow_res`^2 texels) whose half field of view is the outer 
 cone_deg + softness_deg (plus a small margin). Texel (i, j) stores the smallest *light view
 depth* z = (x - position) . forward of any opaque surface covering its centre.
 
-Depth pass: `render_shadow(vertices, triangles, tri_material, n_triangles)` takes the same
+Depth pass: `render_shadow(vertices, triangles, tri_material, n_triangles, spheres)` takes the same
 field set as Rasterizer.render (material 0 = skip) and draws it with the scene's one triangle
 rasterizer (triangles.TriangleRaster, MODE_SPOT): the light is a perspective view (the camera's
 projection and near clipping at `near`), both windings are drawn (shadows come from both
@@ -13,9 +13,10 @@ sides), 1/z is interpolated linearly in screen space (perspective-correct) and t
 stored with atomic_min on the float bits (positive floats order like their bits). Its work
 queue holds QUEUE_MAP_FILLS full-map coverings plus one tile per triangle; triangles past it
 are skipped and counted in `triangles_skipped` (`items_queued`, `items_written` and
-`queue_capacity` say how full it was). `add_spheres(center, radius, n)` adds analytic spheres
-(those of radius > 0) by intersecting with them the rays of the texels inside their
-footprints (call it after render_shadow, which clears the map).
+`queue_capacity` say how full it was). Spheres (render_shadow's `spheres`, or `add_spheres(center,
+radius, n)` after it) are drawn analytically: the rays of the texels inside each ball's
+footprint are intersected with it (balls of radius > 0 only). The map's tile depth ranges
+(shadowmap.ShadowTiles) are brought up to date after each.
 
 Surfaces (`@ti.func irradiance(p, normal)`): I * max(n . l, 0) * visibility at p lifted
 along the normal by 1.5 texels; the rasterizer adds it, so fragments' shadows on the ground
@@ -40,7 +41,7 @@ import taichi as ti
 
 from ti_sim.fields import HostValues
 
-from .shadowmap import bilinear_lit
+from .shadowmap import ShadowTiles
 from .triangles import MODE_SPOT, TILE, TriangleRaster, perspective_poly
 
 f32, i32 = ti.f32, ti.i32
@@ -71,6 +72,7 @@ class Spotlight:
         self.near = float(near)
         n = self.shadow_res
         self.depth_bits = ti.field(i32, (n, n))
+        self._tiles = ShadowTiles(n)
         self._triangles = None   # the depth pass, sized by the first render_shadow
         self._sphere_index = self._sphere_box = None  # add_spheres' balls in use, sized by its first call
         self._spheres_used = ti.field(i32, ())
@@ -82,6 +84,7 @@ class Spotlight:
         self._settings = HostValues(self, ("_pos", "_fwd", "_right", "_up", "_params"))
         self.set(position, direction, cone_deg, softness_deg, intensity, depth_bias, pcf_spread)
         self._clear()
+        self._tiles.update(self.depth_bits)
 
     @classmethod
     def of(cls, spot):
@@ -130,8 +133,9 @@ class Spotlight:
     def edge_width_world(self, z: float) -> float:
         return self.edge_width_texels() * self.texel_size(z)
 
-    def render_shadow(self, vertices, triangles, tri_material, n_triangles):
-        """Clear and rasterize the opaque triangles (material != 0) into the shadow map."""
+    def render_shadow(self, vertices, triangles, tri_material, n_triangles, spheres=None):
+        """Clear and rasterize the opaque triangles (material != 0) into the shadow map, and
+        the balls of `spheres` (center, radius, count fields, as add_spheres takes) if given."""
         self._clear()
         n = int(max(0, min(int(n_triangles), triangles.shape[0])))
         self._ensure_capacity(triangles.shape[0])
@@ -140,6 +144,9 @@ class Spotlight:
                                       retry=False)
         else:
             self._triangles.skipped[None] = 0
+        if spheres is not None:
+            self._add_spheres(*spheres)
+        self._tiles.update(self.depth_bits)
 
     @property
     def triangles_skipped(self):
@@ -161,12 +168,18 @@ class Spotlight:
         return self._triangles.queue_capacity
 
     def add_spheres(self, center, radius, n_spheres):
+        """Draw the first n_spheres balls (those of radius > 0) into the map as it is."""
+        if self._add_spheres(center, radius, n_spheres):
+            self._tiles.update(self.depth_bits)
+
+    def _add_spheres(self, center, radius, n_spheres) -> bool:
         n = int(max(0, min(int(n_spheres), center.shape[0])))
         if n > 0:
             if self._sphere_box is None or self._sphere_box.shape[0] < center.shape[0]:
                 self._sphere_index = ti.field(i32, center.shape[0])
                 self._sphere_box = ti.Vector.field(4, i32, center.shape[0])
             self._spheres(center, radius, n)
+        return n > 0
 
     def depth_map(self) -> np.ndarray:
         """Stored light view depth per texel (FAR where empty)."""
@@ -324,8 +337,5 @@ class Spotlight:
                 q = self._to_map(p)
                 ref = q.z - self._params[4]
                 s = self._params[5]
-                lit = 0.0
-                for a, b in ti.static(ti.ndrange((-1, 2), (-1, 2))):
-                    lit += bilinear_lit(self.depth_bits, self.shadow_res, q.x + a * s, q.y + b * s, ref)
-                out = cone * lit / 9.0
+                out = cone * self._tiles.pcf(self.depth_bits, q.x, q.y, s, ref)
         return out
