@@ -319,3 +319,29 @@ def test_camera_helpers():
     target = camera.target.copy()
     camera.pan(0.1, 0.0)
     assert np.linalg.norm(camera.target - target) > 0
+
+
+def test_srgb_tables_match_the_transfer_function(arch):
+    """SrgbCodec against the sRGB formulas (IEC 61966-2-1) in float64 at 200,001 values of
+    [0, 1], both knees included: encode and decode within 1e-6, and a round trip within 2e-6
+    (the 8-bit picture changes only where a value lies within that of a rounding step)."""
+    from ti_render.color import SrgbCodec, linear_to_srgb_host, srgb_to_linear_host
+    n = 200_001
+    x = np.linspace(0.0, 1.0, n)
+    values = ti.Vector.field(3, ti.f32, n)
+    encoded, decoded, round_trip = (ti.Vector.field(3, ti.f32, n) for _ in range(3))
+    values.from_numpy(np.repeat(x[:, None], 3, 1).astype(np.float32))
+    codec = SrgbCodec()
+
+    @ti.kernel
+    def run():
+        for k in values:
+            encoded[k] = codec.encode(values[k])
+            decoded[k] = codec.decode(values[k])
+            round_trip[k] = codec.decode(codec.encode(values[k]))
+
+    run()
+    x32 = x.astype(np.float32).astype(np.float64)
+    assert np.max(np.abs(encoded.to_numpy()[:, 0] - linear_to_srgb_host(x32))) <= 1e-6
+    assert np.max(np.abs(decoded.to_numpy()[:, 0] - srgb_to_linear_host(x32).astype(np.float64))) <= 1e-6
+    assert np.max(np.abs(round_trip.to_numpy()[:, 0] - x32)) <= 2e-6

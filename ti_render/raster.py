@@ -7,7 +7,7 @@ import taichi as ti
 
 from ti_sim.fields import HostValues
 
-from .color import linear_to_srgb, srgb_to_linear_host
+from .color import SrgbCodec, srgb_to_linear_host
 from .config import AMBIENT, SKY_HORIZON, SKY_ZENITH, SUN_DIRECTION, SUN_INTENSITY
 from .shadowmap import pcf_lit
 from .triangles import MODE_DEPTH, MODE_ID, MODE_SHADOW, ORIGIN_STRIDE, TILE, TriangleRaster, \
@@ -78,6 +78,7 @@ class Rasterizer:
         w, h = self.res
         self.image = ti.Vector.field(3, ti.f32, shape=(w, h))
         self.depth = ti.field(ti.f32, shape=(w, h))
+        self._srgb = SrgbCodec()
         self.visibility = ti.field(ti.i32, shape=(iw, ih))
         self._depth_bits = ti.field(ti.i32, shape=(iw, ih))
         self._radiance = ti.Vector.field(3, ti.f32, shape=(iw, ih))
@@ -407,7 +408,7 @@ class Rasterizer:
             for a, b in ti.static(ti.ndrange(self.ssaa, self.ssaa)):
                 acc += self._radiance[x * self.ssaa + a, y * self.ssaa + b]
                 nearest = ti.min(nearest, self._sample_depth[x * self.ssaa + a, y * self.ssaa + b])
-            self.image[x, y] = linear_to_srgb(acc / (self.ssaa * self.ssaa))
+            self.image[x, y] = self._srgb.encode(acc / (self.ssaa * self.ssaa))
             self.depth[x, y] = nearest
 
     # ------------------------------------------------------------------ driver

@@ -36,7 +36,7 @@ read it trilinearly. Henyey-Greenstein phase (normalised so that the isotropic p
 an ambient term. A sample segment of optical depth dtau = sigma_t * rho * ds adds
 T * (1 - exp(-dtau)) * albedo * colour * (I * T_light * phase + ambient) and multiplies T by
 exp(-dtau). The image is converted sRGB -> linear, composited as bg * T + L, and converted
-back; pixels whose ray touches no dust are not written at all.
+back (color.SrgbCodec); pixels whose ray touches no dust are not written at all.
 
 Spotlight (optional, render(..., spotlight=Spotlight)): light shafts from a spotlight's
 perspective shadow map with PCF over bilinearly interpolated occlusion values (see
@@ -52,7 +52,7 @@ import taichi as ti
 from ti_sim.grid_sample import trilinear
 
 from .block_rays import BlockRays
-from .color import linear_to_srgb, srgb_to_linear
+from .color import SrgbCodec
 from .key_light import KeyLightSweep
 from .config import SUN_DIRECTION
 
@@ -170,6 +170,7 @@ class VolumeRenderer:
         self.key_light = KeyLightSweep(grid, self.config)
         self.light_transmittance = self.key_light.transmittance
         self.spot_transmittance = ti.field(f32, self.dims)   # dust's shadowing of the spot
+        self._srgb = SrgbCodec()   # the composite works in linear RGB on the sRGB image
         self.hull_lo = ti.Vector.field(3, i32, ())   # brick index range of non-empty bricks
         self.hull_hi = ti.Vector.field(3, i32, ())
         self.bricks_nonempty = ti.field(i32, ())
@@ -289,8 +290,8 @@ class VolumeRenderer:
 
     @ti.func
     def _composite(self, image: ti.template(), px, py, T, L):
-        bg = srgb_to_linear(image[px, py])
-        image[px, py] = linear_to_srgb(bg * T + L)
+        bg = self._srgb.decode(image[px, py])
+        image[px, py] = self._srgb.encode(bg * T + L)
 
     @ti.func
     def _march_ray(self, eye, d, l, t_enter, t_exit, target, u, spot: ti.template()):
