@@ -94,11 +94,12 @@ def test_residual_falls_with_iterations(arch):
     grid = DustGrid(DustConfig(resolution=16), [0, 0, 0], [1, 1, 1], closed=True)
     for solver in ("jacobi", "rbgs"):
         residuals = []
-        for iterations in (20, 40, 80):
+        # 41: RBGS runs 4 iterations per kernel launch, the 41st on its own
+        for iterations in (20, 40, 41, 80):
             random_field(grid)
             grid.project(iterations, solver, reset_pressure=True)
             residuals.append(grid.last_residual)
-        assert residuals[0] > residuals[1] > residuals[2] > 0.0, (solver, residuals)
+        assert residuals[0] > residuals[1] > residuals[2] > residuals[3] > 0.0, (solver, residuals)
 
 
 def test_advection_moves_blob_without_new_extrema(cpu):
