@@ -75,9 +75,10 @@ class ShadowTiles:
 
     @ti.func
     def pcf(self, depth_bits: ti.template(), x, y, spread, ref):
-        """pcf_lit(depth_bits, res, x, y, spread, ref), but when the texels they read lie in the map and within 2x2 tiles, and ref is nearer than
-        the tiles' nearest depth (every comparison lit) or farther than their farthest (every
-        one shadowed), the answer is 1 or 0 without reading a texel."""
+        """pcf_lit(depth_bits, res, x, y, spread, ref); but when the texels its taps read lie
+        in the map and within 2x2 tiles, and ref is nearer than the tiles' nearest depth
+        (every comparison lit) or farther than their farthest (every one shadowed), the
+        answer is 1 or 0 without reading a texel."""
         res = ti.static(self.res)
         # the texels the taps read: bilinear_lit at x - spread reads from floor(x - spread - 0.5)
         i_lo = ti.cast(ti.floor((x - spread) - 0.5), ti.i32)

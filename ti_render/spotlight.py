@@ -5,18 +5,18 @@ depth map (square, `shadow_res`^2 texels) whose half field of view is the outer 
 cone_deg + softness_deg (plus a small margin). Texel (i, j) stores the smallest *light view
 depth* z = (x - position) . forward of any opaque surface covering its centre.
 
-Depth pass: `render_shadow(vertices, triangles, tri_material, n_triangles, spheres)` takes the same
-field set as Rasterizer.render (material 0 = skip) and draws it with the scene's one triangle
-rasterizer (triangles.TriangleRaster, MODE_SPOT): the light is a perspective view (the camera's
-projection and near clipping at `near`), both windings are drawn (shadows come from both
-sides), 1/z is interpolated linearly in screen space (perspective-correct) and the depth is
-stored with atomic_min on the float bits (positive floats order like their bits). Its work
-queue holds QUEUE_MAP_FILLS full-map coverings plus one tile per triangle; triangles past it
-are skipped and counted in `triangles_skipped` (`items_queued`, `items_written` and
-`queue_capacity` say how full it was). Spheres (render_shadow's `spheres`, or `add_spheres(center,
-radius, n)` after it) are drawn analytically: the rays of the texels inside each ball's
-footprint are intersected with it (balls of radius > 0 only). The map's tile depth ranges
-(shadowmap.ShadowTiles) are brought up to date after each.
+Depth pass: `render_shadow(vertices, triangles, tri_material, n_triangles, spheres)` takes
+the same field set as Rasterizer.render (material 0 = skip) and draws it with the scene's one
+triangle rasterizer (triangles.TriangleRaster, MODE_SPOT): the light is a perspective view
+(the camera's projection and near clipping at `near`), both windings are drawn (shadows come
+from both sides), 1/z is interpolated linearly in screen space (perspective-correct) and the
+depth is stored with atomic_min on the float bits (positive floats order like their bits).
+Its work queue holds QUEUE_MAP_FILLS full-map coverings plus one tile per triangle; triangles
+past it are skipped and counted in `triangles_skipped` (`items_queued`, `items_written` and
+`queue_capacity` say how full it was). Spheres (render_shadow's `spheres`, or
+`add_spheres(center, radius, n)` after it) are drawn analytically: the rays of the texels
+inside each ball's footprint are intersected with it (balls of radius > 0 only). The map's
+tile depth ranges (shadowmap.ShadowTiles) are brought up to date after each.
 
 Surfaces (`@ti.func irradiance(p, normal)`): I * max(n . l, 0) * visibility at p lifted
 along the normal by 1.5 texels; the rasterizer adds it, so fragments' shadows on the ground

@@ -38,6 +38,7 @@ def _edge_setup(ax, ay, bx, by):
 
 @ti.func
 def _edge_at(edge, px, py):
+    """The edge function of an `_edge_setup` edge at pixel point (px, py)."""
     lx, ly, dx, dy, sign, _ = edge
     return sign * (dx * (py - ly) - dy * (px - lx))
 
