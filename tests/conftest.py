@@ -16,6 +16,19 @@ from app.backend import ARCH_ENV, init_taichi
 
 os.environ[ARCH_ENV] = "cpu"
 
+SLOW_MODULES_FIRST = ("test_stress.py", "test_crushing.py", "test_determinism.py", "test_control.py",
+                      "test_cli.py", "test_export.py")
+"""Modules holding the longest tests and fixtures (a minute or more each, cold), run first so
+that neither worker is left finishing one of them alone at the end (pytest-xdist hands each
+worker half of the list in order and lets an idle one take from the other's end)."""
+
+
+def pytest_collection_modifyitems(items):
+    def rank(item):
+        module = os.path.basename(item.nodeid.split("::")[0])
+        return SLOW_MODULES_FIRST.index(module) if module in SLOW_MODULES_FIRST else len(SLOW_MODULES_FIRST)
+    items.sort(key=rank)  # stable: the order within a module is kept
+
 
 @functools.lru_cache(maxsize=None)
 def vulkan_available() -> bool:
