@@ -34,8 +34,8 @@ def _count(shape) -> int:
 
 
 class _Layout:
-    """A set of fields in the flat buffer, in name order: field k's entries are iterations
-    firsts[k]:firsts[k + 1] of the copy loop and its words start at offsets[k]."""
+    """A set of fields in the flat buffer, in name order: field k's words start at
+    offsets[k], and its entries are iterations firsts[k]:firsts[k + 1] of the copy loop."""
 
     def __init__(self, fields: dict):
         self.names = tuple(sorted(fields))
@@ -48,7 +48,15 @@ class _Layout:
         self.sizes = tuple(_count(element_shape(f)) for f in self.fields)
         """words per entry"""
         self.offsets = tuple(int(x) for x in np.cumsum([0] + [_count(s) for s in self.shapes]))
-        self.firsts = tuple(int(x) for x in np.cumsum([0] + [_count(f.shape) for f in self.fields]))
+        self.firsts = self.firsts_of({})
+
+    def firsts_of(self, used: dict) -> np.ndarray:
+        """Where each field's entries start in the copy loop when the fields named in `used`
+        copy only their first used[name] rows (the others all of theirs), and its end."""
+        entries = [_count(f.shape) if name not in used else
+                   max(0, min(int(used[name]), f.shape[0])) * _count(f.shape[1:])
+                   for name, f in zip(self.names, self.fields)]
+        return np.cumsum([0] + entries).astype(np.int32)
 
     def split(self, buffer: np.ndarray) -> dict:
         """Each field's array, a view into `buffer`."""
@@ -96,21 +104,23 @@ def _copy_entry(entry: ti.template(), f: ti.template(), at, words: ti.template()
 
 @ti.func
 def _copy(e, lo: ti.template(), hi: ti.template(), layout: ti.template(), words: ti.template(),
-          pack: ti.template()):
-    """Loop iteration e, which lies in one of the fields lo..hi-1: a binary search over the
-    fields that unrolls at compile time. One loop for all fields, since a loop per field is a
-    task per field and compiles 4x slower (2.6 s against 0.6 s for a World's state). Each
-    iteration copies one entry: a loop over the longest field testing `e < n_k` for every
-    field lost the writes past the first field's length to Taichi 1.7.4's optimiser."""
+          firsts: ti.template(), pack: ti.template()):
+    """Loop iteration e, which lies in one of the fields lo..hi-1 (field k's copied entries
+    are iterations firsts[k]:firsts[k + 1], a run-time array: a pool copies only its used
+    rows): a binary search over the fields that unrolls at compile time. One loop for all
+    fields, since a loop per field is a task per field and compiles 4x slower (2.6 s against
+    0.6 s for a World's state). Each iteration copies one entry: a loop over the longest
+    field testing `e < n_k` for every field lost the writes past the first field's length to
+    Taichi 1.7.4's optimiser."""
     if ti.static(hi - lo > 1):
         mid = ti.static((lo + hi) // 2)
-        if e < layout.firsts[mid]:
-            _copy(e, lo, mid, layout, words, pack)
+        if e < firsts[mid]:
+            _copy(e, lo, mid, layout, words, firsts, pack)
         else:
-            _copy(e, mid, hi, layout, words, pack)
+            _copy(e, mid, hi, layout, words, firsts, pack)
     else:
         f = ti.static(layout.fields[lo])
-        j = e - layout.firsts[lo]
+        j = e - firsts[lo]
         at = layout.offsets[lo] + j * layout.sizes[lo]
         if ti.static(len(f.shape) == 0):
             _copy_entry(f[None], f, at, words, pack)
@@ -119,15 +129,17 @@ def _copy(e, lo: ti.template(), hi: ti.template(), layout: ti.template(), words:
 
 
 @ti.kernel
-def _pack(layout: ti.template(), words: ti.types.ndarray(dtype=ti.i32, ndim=1)):
-    for e in range(ti.static(layout.firsts[-1])):
-        _copy(e, 0, ti.static(len(layout.fields)), layout, words, True)
+def _pack(layout: ti.template(), words: ti.types.ndarray(dtype=ti.i32, ndim=1),
+          firsts: ti.types.ndarray(dtype=ti.i32, ndim=1)):
+    for e in range(firsts[ti.static(len(layout.fields))]):
+        _copy(e, 0, ti.static(len(layout.fields)), layout, words, firsts, True)
 
 
 @ti.kernel
-def _unpack(layout: ti.template(), words: ti.types.ndarray(dtype=ti.i32, ndim=1)):
-    for e in range(ti.static(layout.firsts[-1])):
-        _copy(e, 0, ti.static(len(layout.fields)), layout, words, False)
+def _unpack(layout: ti.template(), words: ti.types.ndarray(dtype=ti.i32, ndim=1),
+            firsts: ti.types.ndarray(dtype=ti.i32, ndim=1)):
+    for e in range(firsts[ti.static(len(layout.fields))]):
+        _copy(e, 0, ti.static(len(layout.fields)), layout, words, firsts, False)
 
 
 def _layout_of(obj, names=None) -> _Layout:
@@ -144,14 +156,17 @@ def _layout_of(obj, names=None) -> _Layout:
 
 def read_fields(obj, used: dict | None = None, names=None) -> dict:
     """numpy copies of obj's fields (or of those named), views into one fresh buffer; `used`
-    {name: n} keeps only the first n rows of a pool (copied out, so a timeline that keeps
-    them does not keep the whole pool; the rows past n are never read before they are
-    written)."""
+    {name: n} copies only the first n rows of a pool (the rows past n are never read before
+    they are written), and copies them out of the buffer, so a timeline that keeps them does
+    not keep the pool's room. A frame's snapshot of the wall after its impact went from 17.8
+    to 12.6 ms: its debris pool has room for 200,000 pieces and held 5,776, its break log
+    room for 65,536 bonds and held about 4,500."""
     layout = _layout_of(obj, names)
     words = np.empty(layout.offsets[-1], np.int32)
-    _pack(layout, words)
+    used = used or {}
+    _pack(layout, words, layout.firsts if not used else layout.firsts_of(used))
     out = layout.split(words)
-    for name, n in (used or {}).items():
+    for name, n in used.items():
         out[name] = out[name][:max(n, 0)].copy()
     return out
 
@@ -168,7 +183,7 @@ def write_fields(obj, arrays: dict, names=None):
             padded[:array.shape[0]] = array
             array = padded
         full[name] = array
-    _unpack(layout, layout.join(full))
+    _unpack(layout, layout.join(full), layout.firsts)
 
 
 class HostValues:
