@@ -16,12 +16,14 @@ class Holder:
         self.pool_id = ti.field(ti.i32, 500)
         self.table = ti.field(ti.f32, (7, 5))
         self.pairs = ti.Vector.field(2, ti.i32, (40, 3))
+        self.big = ti.field(ti.f32, 1 << 21)  # 8 MiB: the set's buffer comes in huge pages
 
 
 def test_packed_copies_are_exact_and_pools_copy_their_used_rows(arch):
-    """Random bits in every field (NaN payloads and negative zeros included) read back as
-    to_numpy reads them; with `used`, a pool comes back cut to its first rows, the rest as
-    before; write_fields of a read restores every field, and of a cut pool zeros its tail."""
+    """Random bits in every field (NaN payloads and negative zeros included), in a set large
+    enough for read_fields' huge-page buffer, read back as to_numpy reads them; with `used`,
+    a pool comes back cut to its first rows, the rest as before; write_fields of a read
+    restores every field, and of a cut pool zeros its tail."""
     rng = np.random.default_rng(3)
     h = Holder()
     fields = dict(vars(h))
@@ -38,7 +40,7 @@ def test_packed_copies_are_exact_and_pools_copy_their_used_rows(arch):
     cut = read_fields(h, {"pool_x": 123, "pool_id": 0})
     assert cut["pool_x"].shape == (123, 3) and cut["pool_id"].shape == (0,)
     assert np.array_equal(cut["pool_x"].view(np.int32), arrays["pool_x"][:123].view(np.int32))
-    for name in ("count", "speed", "table", "pairs"):
+    for name in ("count", "speed", "table", "pairs", "big"):
         assert np.array_equal(cut[name].view(np.int32), arrays[name].view(np.int32)), name
 
     for f in fields.values():

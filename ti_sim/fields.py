@@ -7,6 +7,8 @@ a World paid several seconds of compilation for its uploads and its first snapsh
 set of fields travels through one flat 32-bit buffer, float32 bit-cast so that the copy is
 exact, and each set compiles one kernel per direction, a single loop over all its entries.
 """
+import mmap
+
 import numpy as np
 import taichi as ti
 from taichi.lang.field import Field
@@ -154,6 +156,22 @@ def _layout_of(obj, names=None) -> _Layout:
     return layouts[key]
 
 
+HUGE_PAGES_FROM = 4 << 20
+"""Bytes from which read_fields' buffer is asked for in huge pages (Linux, where transparent
+huge pages are given on request): a timeline keeps every frame's snapshot, so each lands in
+memory never touched before, and faulting it in 4 KiB pages cost more than the copy itself
+(the wall's snapshot: 35 ms a frame when kept, 10-12 ms when its memory was reused)."""
+
+
+def _fresh_words(n: int) -> np.ndarray:
+    """An uninitialised int32 array of n words for read_fields to fill."""
+    if n * 4 < HUGE_PAGES_FROM or not hasattr(mmap, "MADV_HUGEPAGE"):
+        return np.empty(n, np.int32)
+    memory = mmap.mmap(-1, n * 4)
+    memory.madvise(mmap.MADV_HUGEPAGE)
+    return np.frombuffer(memory, np.int32, n)
+
+
 def read_fields(obj, used: dict | None = None, names=None) -> dict:
     """numpy copies of obj's fields (or of those named), views into one fresh buffer; `used`
     {name: n} copies only the first n rows of a pool (the rows past n are never read before
@@ -162,7 +180,7 @@ def read_fields(obj, used: dict | None = None, names=None) -> dict:
     to 12.6 ms: its debris pool has room for 200,000 pieces and held 5,776, its break log
     room for 65,536 bonds and held about 4,500."""
     layout = _layout_of(obj, names)
-    words = np.empty(layout.offsets[-1], np.int32)
+    words = _fresh_words(layout.offsets[-1])
     used = used or {}
     _pack(layout, words, layout.firsts if not used else layout.firsts_of(used))
     out = layout.split(words)
