@@ -168,7 +168,10 @@ def _fresh_words(n: int) -> np.ndarray:
     if n * 4 < HUGE_PAGES_FROM or not hasattr(mmap, "MADV_HUGEPAGE"):
         return np.empty(n, np.int32)
     memory = mmap.mmap(-1, n * 4)
-    memory.madvise(mmap.MADV_HUGEPAGE)
+    try:
+        memory.madvise(mmap.MADV_HUGEPAGE)
+    except OSError:  # a kernel without transparent huge pages: small pages, as np.empty
+        pass
     return np.frombuffer(memory, np.int32, n)
 
 
