@@ -67,7 +67,8 @@ class Shot:
         self.lighting = lit = scene.lighting
         self.raster.set_lighting(lit)
         self.spotlight = None if lit.spot is None else Spotlight.of(
-            dataclasses.replace(lit.spot, shadow_res=int(round(lit.spot.shadow_res * shadow_scale))))
+            dataclasses.replace(lit.spot, shadow_res=int(round(lit.spot.shadow_res * shadow_scale))),
+            max_spheres=self.world.n_projectiles)
         lo, hi = self.packing.positions.min(0), self.packing.positions.max(0)
         centre = 0.5 * (lo + hi)
         centre[1] = 0.5 * hi[1]

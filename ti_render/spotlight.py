@@ -65,7 +65,9 @@ def _unit(v):
 @ti.data_oriented
 class Spotlight:
     def __init__(self, position, direction, cone_deg=25.0, softness_deg=5.0, intensity=3.0,
-                 shadow_res=512, depth_bias=0.02, pcf_spread=1.0, near=0.05):
+                 shadow_res=512, depth_bias=0.02, pcf_spread=1.0, near=0.05, max_spheres=16):
+        """max_spheres: the most balls `add_spheres` / render_shadow's `spheres` draw (the
+        first that many of the fields given; a scene passes its projectile capacity)."""
         if not 0.0 < cone_deg < 89.0 or softness_deg < 0.0:
             raise ValueError("need 0 < cone_deg < 89 and softness_deg >= 0")
         self.shadow_res = int(shadow_res)
@@ -74,7 +76,9 @@ class Spotlight:
         self.depth_bits = ti.field(i32, (n, n))
         self._tiles = ShadowTiles(n)
         self._triangles = None   # the depth pass, sized by the first render_shadow
-        self._sphere_index = self._sphere_box = None  # add_spheres' balls in use, sized by its first call
+        self.max_spheres = int(max_spheres)
+        self._sphere_index = ti.field(i32, max(1, self.max_spheres))       # the balls in use
+        self._sphere_box = ti.Vector.field(4, i32, max(1, self.max_spheres))  # their texels
         self._spheres_used = ti.field(i32, ())
         self._pos = ti.Vector.field(3, f32, ())
         self._fwd = ti.Vector.field(3, f32, ())
@@ -87,11 +91,11 @@ class Spotlight:
         self._tiles.update(self.depth_bits)
 
     @classmethod
-    def of(cls, spot):
+    def of(cls, spot, max_spheres=16):
         """The Spotlight a config.Spot describes."""
         return cls(spot.position, np.subtract(spot.target, spot.position), cone_deg=spot.cone_deg,
                    softness_deg=spot.softness_deg, intensity=spot.intensity,
-                   shadow_res=spot.shadow_res)
+                   shadow_res=spot.shadow_res, max_spheres=max_spheres)
 
     # ------------------------------------------------------------------ host API
     def set(self, position=None, direction=None, cone_deg=None, softness_deg=None,
@@ -173,11 +177,8 @@ class Spotlight:
             self._tiles.update(self.depth_bits)
 
     def _add_spheres(self, center, radius, n_spheres) -> bool:
-        n = int(max(0, min(int(n_spheres), center.shape[0])))
+        n = int(max(0, min(int(n_spheres), center.shape[0], self.max_spheres)))
         if n > 0:
-            if self._sphere_box is None or self._sphere_box.shape[0] < center.shape[0]:
-                self._sphere_index = ti.field(i32, center.shape[0])
-                self._sphere_box = ti.Vector.field(4, i32, center.shape[0])
             self._spheres(center, radius, n)
         return n > 0
 
