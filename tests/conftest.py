@@ -15,6 +15,10 @@ import taichi as ti
 from app.backend import ARCH_ENV, init_taichi
 
 os.environ[ARCH_ENV] = "cpu"
+os.environ.setdefault("TI_CPU_MAX_NUM_THREADS", "1")
+"""One Taichi thread per test process, the command lines the tests start included: pytest runs
+one worker per core, and a second thread in each would only contend for the cores (the results
+do not depend on it: test_determinism runs 1 and 2 threads against each other)."""
 
 SLOW_MODULES_FIRST = ("test_stress.py", "test_crushing.py", "test_determinism.py", "test_control.py",
                       "test_cli.py", "test_export.py")

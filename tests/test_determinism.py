@@ -58,7 +58,9 @@ for _ in range({frames}):
 import dataclasses
 print(json.dumps([out, dataclasses.asdict(sim.world.stats())]))
 """
-    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=900)
+    env = {key: value for key, value in os.environ.items() if key != "TI_CPU_MAX_NUM_THREADS"}
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True,
+                          timeout=900)
     assert done.returncode == 0, done.stderr[-3000:]
     hashes, last = json.loads(done.stdout.strip().splitlines()[-1])
     return hashes, last
