@@ -260,6 +260,7 @@ class Rasterizer:
         # Spheres go into the shadow map analytically; this also clears it. The balls in use
         # (radius > 0) are listed first, in light space, so each texel tests only those.
         r = self._shadow_radius[None]
+        ti.loop_config(serialize=True)
         for _ in range(1):
             used = 0
             for s in range(n_spheres):

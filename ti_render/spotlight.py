@@ -262,6 +262,7 @@ class Spotlight:
     def _spheres(self, center: ti.template(), radius: ti.template(), n: i32):
         # The balls in use (radius > 0) are listed first with their texel bounds, so a texel
         # tests only the balls whose bounds hold it, and most test none.
+        ti.loop_config(serialize=True)
         for _ in range(1):
             used = 0
             for k in range(n):

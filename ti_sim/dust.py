@@ -202,6 +202,7 @@ class DustGrid(PressureProjection):
             for j, k in ti.ndrange(ti.static(self.dims[1]), ti.static(self.dims[2])):
                 acc += field[i, j, k]
             self.slab_sum[i] = acc
+        ti.loop_config(serialize=True)
         for _ in range(1):
             total = 0.0
             for i in range(ti.static(self.dims[0])):
@@ -378,6 +379,7 @@ class DustGrid(PressureProjection):
                         rho, src, mom = rho / n, src / n, mom / n
                         self.velocity[I][d] = (rho * self.velocity[I][d] + mom) / (rho + src)
         self._ordered_sum(self.source_mass, self.mass_scratch, 0)
+        ti.loop_config(serialize=True)
         for _ in range(1):
             self.mass_injected[None] += self.mass_scratch[0]
         for c in ti.grouped(self.density):
@@ -431,6 +433,7 @@ class DustGrid(PressureProjection):
             corrected = ti.max(ti.math.clamp(corrected, lo, hi), 0.0)
             self.density_backward[c] = corrected
         self._ordered_sum(self.density_backward, self.mass_scratch, 2)
+        ti.loop_config(serialize=True)
         for _ in range(1):
             before, outflow, after = self.mass_scratch[0], self.mass_scratch[1], self.mass_scratch[2]
             outflow = ti.min(outflow, before)
@@ -566,6 +569,7 @@ class DustGrid(PressureProjection):
     def _dissipate(self, keep: f32):
         """Settling: rho *= exp(-dissipation dt) (= keep); the removed mass is booked, kg."""
         self._ordered_sum(self.density, self.mass_scratch, 0)
+        ti.loop_config(serialize=True)
         for _ in range(1):
             self.mass_removed_by_dissipation[None] += self.mass_scratch[0] * (1.0 - keep) * ti.static(self.cell_volume)
         for c in ti.grouped(self.density):

@@ -121,6 +121,7 @@ class Guards:
                 for k in range(blk * REDUCE_BLOCK, ti.min(self.debris.live_count(), (blk + 1) * REDUCE_BLOCK)):
                     mass += self.debris.mass[k]
                 self.debris_part[blk] = mass
+        ti.loop_config(serialize=True)
         for _ in range(1):  # serial: the blocks in order
             part = ti.math.vec4(0.0)
             for blk in range((n + REDUCE_BLOCK - 1) // REDUCE_BLOCK):

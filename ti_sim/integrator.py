@@ -5,6 +5,9 @@ launch (the megakernel) and `substep_separate` one launch each (a benchmark base
 are gathered per element (no float atomics), and what enters the debris pool and the dust grid
 is handed out in element and bond order by serial stages, so a CPU run repeats bit for bit on
 any thread count. Stages a scene does not need (sleeping, crushing, dust) compile to nothing.
+Loops over one value or a few balls are serial (`ti.loop_config(serialize=True)`): on the CPU
+every parallel loop costs about 18 us of thread-pool dispatch, however little it does, which
+is most of a substep on a small world.
 """
 import taichi as ti
 
@@ -29,7 +32,7 @@ class Integrator:
     grid, the guards, and optionally a debris pool and a dust grid (its sources)."""
 
     STAGES = ("decide", "grid_clear", "grid_insert", "grid_sort", "neighbor_lists", "sleep", "bonds",
-              "crack_dust", "element_forces", "projectile_forces", "integrate", "crush_count", "crush_slots",
+              "crack_dust", "element_forces", "projectile_forces", "integrate", "crush_slots",
               "crush", "crush_dust", "debris")
     """The stages of one substep, in order; each is `stage_<name>(dt, t, debris_dt)`."""
 
@@ -158,6 +161,7 @@ class Integrator:
     # ------------------------------------------------------------------ the stages
     @ti.func
     def stage_decide(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
+        ti.loop_config(serialize=True)
         for _ in range(1):
             self.guards.freeze()
             self.grid.decide()
@@ -266,6 +270,7 @@ class Integrator:
         # serial, in bond order: the grid's float sums then repeat whatever the thread count
         if ti.static(self.has_dust):
             m, s = self.model, self.state
+            ti.loop_config(serialize=True)
             for _ in range(1):
                 if self.cracked[None]:
                     for b in range(m.n_bonds):
@@ -362,7 +367,8 @@ class Integrator:
     @ti.func
     def stage_projectile_forces(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
         s, g = self.state, self.grid
-        for p in s.proj_x:
+        ti.loop_config(serialize=True)  # a few balls at most: not worth a parallel dispatch
+        for p in range(s.n_projectiles):
             force = vec3(0.0)
             if s.proj_active[p]:
                 force = s.proj_mass[p] * self.model.gravity[None]
@@ -402,7 +408,10 @@ class Integrator:
                 s.q[i] = quat_mul(quat_from_rotvec(w_new * dt), s.q[i]).normalized()
             if ti.static(self.sleeping):
                 s.asleep[i] = s.asleep_next[i]
-        for p in s.proj_x:
+            if ti.static(self.crushing):
+                self.count_crush_pieces(i)
+        ti.loop_config(serialize=True)
+        for p in range(s.n_projectiles):
             if s.proj_active[p]:
                 v_old = s.proj_v[p]
                 v_new = v_old + dt * s.proj_force[p] / s.proj_mass[p]
@@ -411,20 +420,21 @@ class Integrator:
                 s.proj_x[p] += dt * v_new
 
     @ti.func
-    def stage_crush_count(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
-        if ti.static(self.crushing):
-            s = self.state
-            for i in s.u:
-                if self.crush_due[None]:
-                    pieces = 0
-                    if s.crush_pending[i] and s.alive[i]:
-                        pieces, _ = self.crush_element(i, False)
-                    self.crush_pieces[i] = pieces
+    def count_crush_pieces(self, i):
+        """The debris pieces element i crushes into this substep (from its own data only, so
+        the integrate loop does it, element by element, instead of a stage of its own)."""
+        s = self.state
+        if self.crush_due[None]:
+            pieces = 0
+            if s.crush_pending[i] and s.alive[i]:
+                pieces, _ = self.crush_element(i, False)
+            self.crush_pieces[i] = pieces
 
     @ti.func
     def stage_crush_slots(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
         # serial prefix sum in element order: every piece's slot is the same on every run
         if ti.static(self.crushing):
+            ti.loop_config(serialize=True)
             for _ in range(1):
                 if self.crush_due[None]:
                     first = self.debris.count[None]
@@ -448,7 +458,9 @@ class Integrator:
 
     @ti.func
     def stage_crush_dust(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
-        # serial, in element order: the dust ledger and the grid's sources repeat bit for bit
+        # serial, in element order: the dust ledger and the grid's sources repeat bit for bit.
+        # Left a one-iteration parallel loop: as a serial task LLVM reorders these float sums,
+        # and crushing runs would no longer repeat the bits of runs recorded before
         if ti.static(self.crushing):
             s = self.state
             for _ in range(1):
@@ -512,6 +524,7 @@ class Integrator:
             for k in range(self.debris.live_count()):
                 if debris_dt > 0.0:
                     self.step_debris(k, debris_dt)
+            ti.loop_config(serialize=True)
             for _ in range(1):  # after every piece has read it: the wake-check phase
                 if debris_dt > 0.0 and self.debris.live_count() > 0:
                     self.debris.steps[None] += 1
