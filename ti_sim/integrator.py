@@ -31,7 +31,7 @@ class Integrator:
     """Symplectic Euler over the model's bonds and contacts, on `state`, with the neighbour
     grid, the guards, and optionally a debris pool and a dust grid (its sources)."""
 
-    STAGES = ("decide", "grid_clear", "grid_insert", "grid_sort", "neighbor_lists", "sleep", "bonds",
+    STAGES = ("decide", "grid_insert", "grid_sort", "lists_and_sleep", "bonds",
               "crack_dust", "element_forces", "projectile_forces", "integrate", "crush_slots",
               "crush", "crush_dust", "debris")
     """The stages of one substep, in order; each is `stage_<name>(dt, t, debris_dt)`."""
@@ -168,10 +168,6 @@ class Integrator:
             self.state.contact_parity[None] = 1 - self.state.contact_parity[None]
 
     @ti.func
-    def stage_grid_clear(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
-        self.grid.stage_clear()
-
-    @ti.func
     def stage_grid_insert(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
         self.grid.stage_insert()
 
@@ -180,16 +176,15 @@ class Integrator:
         self.grid.stage_sort()
 
     @ti.func
-    def stage_neighbor_lists(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
-        self.grid.stage_lists()
-
-    @ti.func
-    def stage_sleep(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
-        # decides asleep_next from the state at the substep's start; nothing here writes what
-        # another element reads, so the outcome is independent of thread order
-        if ti.static(self.sleeping):
-            m, s, g = self.model, self.state, self.grid
-            for i in s.u:
+    def stage_lists_and_sleep(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
+        # one loop for two per-element jobs (a parallel task less): element i's Verlet list,
+        # then whether it sleeps, which reads that list. asleep_next comes from the state at
+        # the substep's start; nothing here writes what another element reads, so the outcome
+        # is independent of thread order
+        m, s, g = self.model, self.state, self.grid
+        for i in s.u:
+            g.build_list(i)
+            if ti.static(self.sleeping):
                 threshold = m.sleep_speed[None]
                 asleep = 0
                 if s.alive[i] and m.kinematic[i]:

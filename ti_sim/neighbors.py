@@ -86,16 +86,13 @@ class NeighborGrid:
 
     @ti.func
     def decide(self):
-        """Serial: whether this substep rebuilds (called from a one-iteration loop)."""
+        """Serial: whether this substep rebuilds, and if so the buckets emptied (called from a
+        serial loop: a memset, dearer as a parallel task than done in place)."""
         self.rebuild[None] = self.drift_exceeded[None]
         if self.rebuild[None]:
             self.drift_exceeded[None] = 0
             self.rebuilds[None] += 1
-
-    @ti.func
-    def stage_clear(self):
-        for h in self.cell_count:
-            if self.rebuild[None]:
+            for h in range(self.table_size):
                 self.cell_count[h] = 0
 
     @ti.func
@@ -138,14 +135,15 @@ class NeighborGrid:
         return count
 
     @ti.func
-    def stage_lists(self):
-        for i in self.state.u:
-            if self.rebuild[None]:
-                count = 0
-                if self.state.alive[i] and self.in_grid[i]:
-                    reach = self.model.radius[i] + self.model.max_radius + self.skin
-                    count = self.walk(self.position(i), reach, self._candidate, i, count)
-                self.neighbor_count[i] = count
+    def build_list(self, i):
+        """Element i's Verlet list, when this substep rebuilds (after stage_sort; the caller's
+        loop over the elements may then read i's own list at once)."""
+        if self.rebuild[None]:
+            count = 0
+            if self.state.alive[i] and self.in_grid[i]:
+                reach = self.model.radius[i] + self.model.max_radius + self.skin
+                count = self.walk(self.position(i), reach, self._candidate, i, count)
+            self.neighbor_count[i] = count
 
     @ti.func
     def note_drift(self, i):
