@@ -4,6 +4,7 @@ Every run uses the CPU backend unless it tests backend selection, small images (
 few frames. Packings and settled states come from the repository's default cache (.cache),
 so only the first run on a fresh checkout pays for building them.
 """
+import fcntl
 import json
 import math
 import os
@@ -82,19 +83,24 @@ dust, like `wall`) in test_export and test_crushing."""
 
 
 @pytest.fixture(scope="module", params=RENDERED_SCENES)
-def rendered(request, tmp_path_factory):
-    """One 3-frame headless render with --stats per scene, shared by the tests below; the
-    wall's also writes its --cache."""
+def rendered(request, tmp_path_factory, worker_id):
+    """One 3-frame headless render with --stats per scene, shared by the tests below, and by
+    both pytest workers when they split these tests: the first renders it, holding a lock the
+    other waits on, then reuses the files. The wall's also writes its --cache."""
     name = request.param
-    folder = tmp_path_factory.mktemp(f"render_{name}")
+    base = tmp_path_factory.getbasetemp()
+    shared = base if worker_id == "master" else base.parent  # the run's folder, above the workers'
+    folder = shared / f"render_{name}"
     out, stats, cache = folder / f"{name}.mp4", folder / f"{name}.json", folder / f"{name}_cache.npz"
-    started = time.perf_counter()
-    done = run_main("render", "--scene", name, "--frames", 3, "--res", RES_ARG,
-                    "--out", out, "--stats", stats, *(["--cache", cache] if name == "wall" else []))
-    elapsed = time.perf_counter() - started
-    assert done.returncode == 0, describe(done)
-    return {"name": name, "out": out, "stats": stats, "done": done, "seconds": elapsed,
-            "cache": cache if name == "wall" else None}
+    with open(shared / f"render_{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not (folder / "done").exists():
+            folder.mkdir(exist_ok=True)
+            done = run_main("render", "--scene", name, "--frames", 3, "--res", RES_ARG,
+                            "--out", out, "--stats", stats, *(["--cache", cache] if name == "wall" else []))
+            assert done.returncode == 0, describe(done)
+            (folder / "done").touch()
+    return {"name": name, "out": out, "stats": stats, "cache": cache if name == "wall" else None}
 
 
 def test_render_writes_mp4(rendered):
