@@ -6,8 +6,8 @@ are gathered per element (no float atomics), and what enters the debris pool and
 is handed out in element and bond order by serial stages, so a CPU run repeats bit for bit on
 any thread count. Stages a scene does not need (sleeping, crushing, dust) compile to nothing.
 Loops over one value or a few balls are serial (`ti.loop_config(serialize=True)`): on the CPU
-every parallel loop costs about 18 us of thread-pool dispatch, however little it does, which
-is most of a substep on a small world.
+every parallel loop costs 16-22 us of thread-pool dispatch (one or two threads), however
+little it does, which is most of a substep on a small world.
 """
 import taichi as ti
 
