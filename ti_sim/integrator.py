@@ -454,8 +454,8 @@ class Integrator:
     @ti.func
     def stage_crush_dust(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
         # serial, in element order: the dust ledger and the grid's sources repeat bit for bit.
-        # Left a one-iteration parallel loop: as a serial task LLVM reorders these float sums,
-        # and crushing runs would no longer repeat the bits of runs recorded before
+        # A one-iteration parallel loop on purpose: compiled as a serial task, LLVM reorders
+        # these float sums (fast math), which would change every crushing scene's bits
         if ti.static(self.crushing):
             s = self.state
             for _ in range(1):
