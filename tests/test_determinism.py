@@ -16,12 +16,12 @@ import sys
 import numpy as np
 import pytest
 
+from .test_cli import RES_ARG  # its size: the one-thread render then shares test_cli's compiled
+# spotlight kernels (field shapes are part of a compiled kernel)
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 FRAMES = 6
 """Frames compared: pillar's ball lands and crushes in frame 0, wall cracks within them."""
-RENDER_RES = "160x90"
-"""test_cli's resolution: the one-thread render then finds its kernels compiled by test_cli's
-spotlight render (field shapes are part of a compiled kernel), or leaves them for it."""
 
 
 def fingerprints(scene_name: str, frames: int, arch: str = "cpu", threads: int | None = None):
@@ -94,7 +94,7 @@ def test_render_stats_and_export_repeat_with_the_spotlight(tmp_path):
         folder.mkdir()
         env = dict(os.environ, TI_CPU_MAX_NUM_THREADS=str(threads))
         done = subprocess.run([sys.executable, os.path.join(ROOT, "main.py"), "render", "--scene", "spotlight",
-                               "--frames", "4", "--res", RENDER_RES, "--out", str(folder / "f/"),
+                               "--frames", "4", "--res", RES_ARG, "--out", str(folder / "f/"),
                                "--stats", str(folder / "s.json"), "--export", str(folder / "e.npz")],
                               cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
         assert done.returncode == 0, done.stderr[-3000:]
