@@ -1,4 +1,6 @@
-"""Small bodies with closed-form geometry for physics tests: regular lattices of cubes."""
+"""Small bodies with closed-form geometry for physics tests (regular lattices of cubes), and
+a scene shortened for the slow backend."""
+import dataclasses
 from types import SimpleNamespace
 
 import numpy as np
@@ -28,3 +30,17 @@ def lattice(shape, spacing, origin=(0.0, 0.0, 0.0)):
         bond_centroid=(0.5 * (pos[bonds[:, 0]] + pos[bonds[:, 1]])).astype(np.float32),
         bond_polar_moment=np.full(nb, spacing ** 4 / 6.0, np.float32))
 
+
+
+STRUCK_FRAME = 1.0 / 240.0
+"""s: a frame of pillar_struck_at_once (37 substeps); the first crushes elements into debris and dust."""
+
+
+def pillar_struck_at_once():
+    """The `pillar` scene with its ball 5 cm from the column at t = 0 instead of 0.65 m away at
+    0.02 s: it crushes within the first STRUCK_FRAME, where the scene takes ~280 substeps
+    (a minute on Mesa's software Vulkan)."""
+    from scenes import get_scene
+    scene = get_scene("pillar")
+    ball = dataclasses.replace(scene.projectiles[0], position=(0.0, 1.2, -0.6), time=0.0)
+    return dataclasses.replace(scene, projectiles=(ball,))

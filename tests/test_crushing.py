@@ -105,6 +105,29 @@ def test_debris_stays_above_ground_and_sleepers_rest(pillar_run):
     assert np.all(debris["size"] >= world_dust_size()), "pieces below the dust size must be dust"
 
 
+def test_crushing_spends_each_element_exactly_on_every_backend(arch):
+    """The struck pillar's first two frames: elements crush into debris and dust, and every
+    kilogram is in a live element, a debris piece or the dust ledger (summed in float64 on the
+    host), and the dust grid received what the ledger sent (float32 sums: 1e-4). On Vulkan an
+    atomic counter in the pieces' loop once made it drop the pieces' results."""
+    from ti_sim.build import build_simulation
+    from .bodies import STRUCK_FRAME, pillar_struck_at_once
+    sim = build_simulation(pillar_struck_at_once(), with_pieces=False)
+    world = sim.world
+    for _ in range(2):
+        sim.step_frame(STRUCK_FRAME)
+    s = world.stats()
+    assert s.elements_crushed > 0 and s.debris_alive > 0 and s.mass_dust > 0.0, f"the ball should crush: {s}"
+    alive = read_fields(world.state, names=("alive",))["alive"]
+    elements = world.model.host["mass"].astype(np.float64)[alive == 1].sum()
+    pieces = world.debris.mass.to_numpy()[:s.debris_alive].astype(np.float64).sum()
+    dust = float(world.state.mass_to_dust[None])
+    assert elements + pieces + dust == pytest.approx(world.total_mass, rel=1e-6), \
+        f"elements {elements} + debris {pieces} + dust {dust} kg vs {world.total_mass} kg"
+    assert sim.dust.mass_balance()["injected"] == pytest.approx(dust, rel=1e-4), \
+        f"the dust grid got {sim.dust.mass_balance()['injected']} kg, the ledger sent {dust} kg"
+
+
 def world_dust_size():
     from scenes import get_scene
     return get_scene("pillar").crush.dust_size * (1 - 1e-5)

@@ -16,6 +16,7 @@ import sys
 import numpy as np
 import pytest
 
+from .bodies import STRUCK_FRAME
 from .test_cli import RES_ARG  # its size: the one-thread render then shares test_cli's compiled
 # spotlight kernels (field shapes are part of a compiled kernel)
 
@@ -24,9 +25,15 @@ FRAMES = 6
 """Frames compared: pillar's ball lands and crushes in frame 0, wall cracks within them."""
 
 
+STRUCK = "struck pillar"
+"""The scene name fingerprints() takes for tests/bodies.pillar_struck_at_once, in frames of STRUCK_FRAME."""
+
+
 def fingerprints(scene_name: str, frames: int, arch: str = "cpu", threads: int | None = None):
-    """(per-frame hashes of the state and the stats, the last frame's stats as a dict) of
-    `scene_name`, simulated in a fresh process (the thread count is fixed when Taichi starts)."""
+    """(per-frame hashes of the state and the stats, the last frame's stats as a dict, with
+    the object's mass as "total_mass") of `scene_name` (or STRUCK), simulated in a fresh
+    process (the thread count is fixed when Taichi starts)."""
+    frame_dt = STRUCK_FRAME if scene_name == STRUCK else 1.0 / 30.0
     code = f"""
 import hashlib, json, sys
 import numpy as np
@@ -34,12 +41,14 @@ import taichi as ti
 from app.backend import init_taichi
 init_taichi({arch!r}, log_level=ti.ERROR{f", cpu_max_num_threads={threads}" if threads else ""})
 from scenes import get_scene
+from tests.bodies import pillar_struck_at_once
 from ti_sim.build import build_simulation
 from ti_sim.fields import read_fields
-sim = build_simulation(get_scene({scene_name!r}), with_pieces=False)
+scene = pillar_struck_at_once() if {scene_name!r} == {STRUCK!r} else get_scene({scene_name!r})
+sim = build_simulation(scene, with_pieces=False)
 out = []
 for _ in range({frames}):
-    sim.step_frame(1.0 / 30.0)
+    sim.step_frame({frame_dt!r})
     h = hashlib.sha256()
     for value in sim.world.read_state().values():
         h.update(np.ascontiguousarray(value).tobytes())
@@ -59,7 +68,7 @@ for _ in range({frames}):
     h.update(repr(sim.world.stats()).encode())
     out.append(h.hexdigest())
 import dataclasses
-print(json.dumps([out, dataclasses.asdict(sim.world.stats())]))
+print(json.dumps([out, dict(dataclasses.asdict(sim.world.stats()), total_mass=sim.world.total_mass)]))
 """
     env = {key: value for key, value in os.environ.items() if key != "TI_CPU_MAX_NUM_THREADS"}
     done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True,
@@ -111,12 +120,15 @@ def test_render_stats_and_export_repeat_with_the_spotlight(tmp_path):
 
 @pytest.mark.vulkan
 def test_vulkan_reruns_are_bit_identical():
-    """Two runs of pillar's first frame on Vulkan (Mesa's lavapipe here, where a frame takes
-    about 20 s): the ball lands, cracks the column and crushes elements into debris."""
+    """Two runs of the struck pillar's first two frames on Vulkan (Mesa's lavapipe here, about
+    50x slower than the CPU backend): the ball cracks the column and crushes elements into
+    debris and dust, and the mass is all accounted for."""
     from .conftest import vulkan_available
     if not vulkan_available():
         pytest.skip("no Vulkan driver on this machine")
-    first, last = fingerprints("pillar", 1, arch="vulkan")
-    assert last["elements_crushed"] > 0 and last["debris_alive"] > 0, \
-        f"the run should reach the crushing: {last}"
-    assert first == fingerprints("pillar", 1, arch="vulkan")[0], "two Vulkan runs differ"
+    first, last = fingerprints(STRUCK, 2, arch="vulkan")
+    assert last["elements_crushed"] > 0 and last["debris_alive"] > 0 and last["mass_dust"] > 0.0, \
+        f"the run should crush into debris and dust: {last}"
+    ledger = last["mass_elements"] + last["mass_debris"] + last["mass_dust"]
+    assert ledger == pytest.approx(last["total_mass"], rel=1e-5), f"{ledger} kg of {last['total_mass']} kg"
+    assert first == fingerprints(STRUCK, 2, arch="vulkan")[0], "two Vulkan runs differ"

@@ -29,20 +29,20 @@ class DebrisPool:
         self.parent = ti.field(ti.i32, capacity)    # element whose Voronoi piece it is
         self.state = ti.field(ti.i32, capacity)
         self.still = ti.field(ti.i32, capacity)
-        self.count = ti.field(ti.i32, ())           # slots handed out (pieces never free)
-        self.overflow = ti.field(ti.i32, ())        # pieces merged into dust: pool full
+        self.count = ti.field(ti.i32, ())           # slots handed out, past the end too (pieces never
+        # free): those past the capacity went to dust, and count - capacity is the overflow
         self.steps = ti.field(ti.i32, ())
 
     @ti.kernel
     def clear(self):
         self.count[None] = 0
-        self.overflow[None] = 0
         self.steps[None] = 0
 
     @ti.func
     def put(self, slot, position, velocity, orientation, spin, size, mass, parent):
-        """A new piece in `slot` (handed out by the caller); False, and counted as overflow,
-        when the slot is past the pool's end (the caller sends its mass to dust)."""
+        """A new piece in `slot` (handed out by the caller); False when the slot is past the
+        pool's end (the caller sends its mass to dust). No overflow counter: an atomic here,
+        in the caller's loop, made Vulkan (SPIR-V) drop the loop's results."""
         fits = slot < self.capacity
         if fits:
             self.x[slot] = position
@@ -54,13 +54,16 @@ class DebrisPool:
             self.parent[slot] = parent
             self.state[slot] = AWAKE
             self.still[slot] = 0
-        else:
-            ti.atomic_add(self.overflow[None], 1)
         return fits
 
     @ti.func
     def live_count(self):
         return ti.min(self.count[None], self.capacity)
+
+    @ti.func
+    def overflow(self):
+        """Pieces that found the pool full (their mass went to dust)."""
+        return ti.max(self.count[None] - self.capacity, 0)
 
     @ti.func
     def bounce(self, k, normal, surface_velocity, restitution, friction):

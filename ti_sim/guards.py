@@ -148,7 +148,7 @@ class Guards:
                 self.totals[5] = debris
                 self.counts[4] = s.crushed_count[None]
                 self.counts[5] = self.debris.count[None]
-                self.counts[6] = self.debris.overflow[None]
+                self.counts[6] = self.debris.overflow()
 
     def read(self) -> tuple[dict, dict]:
         """(totals, counts) by name, after `reduce()`."""

@@ -453,11 +453,11 @@ class Integrator:
 
     @ti.func
     def stage_crush_dust(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
-        # serial, in element order: the dust ledger and the grid's sources repeat bit for bit.
-        # A one-iteration parallel loop on purpose: compiled as a serial task, LLVM reorders
-        # these float sums (fast math), which would change every crushing scene's bits
+        # serial, in element order: the dust ledger and the grid's sources repeat bit for bit
+        # (as a one-iteration parallel loop instead, Vulkan skipped it)
         if ti.static(self.crushing):
             s = self.state
+            ti.loop_config(serialize=True)
             for _ in range(1):
                 if self.crush_due[None]:
                     for i in range(self.model.n_elements):
