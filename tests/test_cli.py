@@ -82,25 +82,37 @@ map, a scene file. `drop` (no features) runs in the window tests and `pillar` (c
 dust, like `wall`) in test_export and test_crushing."""
 
 
-@pytest.fixture(scope="module", params=RENDERED_SCENES)
-def rendered(request, tmp_path_factory, worker_id):
-    """One 3-frame headless render with --stats per scene, shared by the tests below, and by
-    both pytest workers when they split these tests: the first renders it, holding a lock the
-    other waits on, then reuses the files. The wall's also writes its --cache."""
-    name = request.param
+def render_args(name, folder):
+    """The command line of a shared render of scene `name` into `folder`: 3 frames with --stats,
+    the wall's also with --cache, the spotlight's with --export (test_determinism reruns it)."""
+    extra = {"wall": ["--cache", folder / f"{name}_cache.npz"], "spotlight": ["--export", folder / f"{name}.npz"]}
+    return ["render", "--scene", name, "--frames", 3, "--res", RES_ARG, "--out", folder / f"{name}.mp4",
+            "--stats", folder / f"{name}.json", *extra.get(name, [])]
+
+
+def shared_render(name, tmp_path_factory, worker_id):
+    """render_args(name) on one Taichi thread, made once per test run: the first worker to ask
+    renders it, holding a lock the other waits on, and both then read the files."""
     base = tmp_path_factory.getbasetemp()
     shared = base if worker_id == "master" else base.parent  # the run's folder, above the workers'
     folder = shared / f"render_{name}"
-    out, stats, cache = folder / f"{name}.mp4", folder / f"{name}.json", folder / f"{name}_cache.npz"
     with open(shared / f"render_{name}.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         if not (folder / "done").exists():
             folder.mkdir(exist_ok=True)
-            done = run_main("render", "--scene", name, "--frames", 3, "--res", RES_ARG,
-                            "--out", out, "--stats", stats, *(["--cache", cache] if name == "wall" else []))
+            done = run_main(*render_args(name, folder), env=dict(os.environ, TI_CPU_MAX_NUM_THREADS="1"))
             assert done.returncode == 0, describe(done)
             (folder / "done").touch()
-    return {"name": name, "out": out, "stats": stats, "cache": cache if name == "wall" else None}
+    return folder
+
+
+@pytest.fixture(scope="module", params=RENDERED_SCENES)
+def rendered(request, tmp_path_factory, worker_id):
+    """One shared render per scene (shared_render), for the tests below."""
+    name = request.param
+    folder = shared_render(name, tmp_path_factory, worker_id)
+    return {"name": name, "out": folder / f"{name}.mp4", "stats": folder / f"{name}.json",
+            "cache": folder / f"{name}_cache.npz" if name == "wall" else None}
 
 
 def test_render_writes_mp4(rendered):

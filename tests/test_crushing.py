@@ -105,11 +105,11 @@ def test_debris_stays_above_ground_and_sleepers_rest(pillar_run):
     assert np.all(debris["size"] >= world_dust_size()), "pieces below the dust size must be dust"
 
 
-def test_crushing_spends_each_element_exactly_on_every_backend(arch):
+def test_crushing_spends_each_element_exactly(cpu):
     """The struck pillar's first two frames: elements crush into debris and dust, and every
     kilogram is in a live element, a debris piece or the dust ledger (summed in float64 on the
-    host), and the dust grid received what the ledger sent (float32 sums: 1e-4). On Vulkan an
-    atomic counter in the pieces' loop once made it drop the pieces' results."""
+    host), and the dust grid received what the ledger sent (float32 sums: 1e-4). The Vulkan
+    rerun test (test_determinism) checks the same ledger there from the --stats figures."""
     from ti_sim.build import build_simulation
     from .bodies import STRUCK_FRAME, pillar_struck_at_once
     sim = build_simulation(pillar_struck_at_once(), with_pieces=False)

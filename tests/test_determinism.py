@@ -17,8 +17,7 @@ import numpy as np
 import pytest
 
 from .bodies import STRUCK_FRAME
-from .test_cli import RES_ARG  # its size: the one-thread render then shares test_cli's compiled
-# spotlight kernels (field shapes are part of a compiled kernel)
+from .test_cli import render_args, run_main, shared_render
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 FRAMES = 6
@@ -95,26 +94,23 @@ def test_cpu_reruns_are_bit_identical_across_threads_and_lengths(scene_name):
                        f"of {FRAMES + 1} on 2 threads from frame {differ[0]} on"
 
 
-def test_render_stats_and_export_repeat_with_the_spotlight(tmp_path):
-    """The spotlight scene (spotlight, dust, haze) through `render --stats --export`, on one
-    thread and on two: the same per-frame figures (all but the timings) and the same export."""
-    outputs = []
-    for threads in (1, 2):
-        folder = tmp_path / f"t{threads}"
-        folder.mkdir()
-        env = dict(os.environ, TI_CPU_MAX_NUM_THREADS=str(threads))
-        done = subprocess.run([sys.executable, os.path.join(ROOT, "main.py"), "render", "--scene", "spotlight",
-                               "--frames", "4", "--res", RES_ARG, "--out", str(folder / "f/"),
-                               "--stats", str(folder / "s.json"), "--export", str(folder / "e.npz")],
-                              cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
-        assert done.returncode == 0, done.stderr[-3000:]
-        frames = json.loads((folder / "s.json").read_text())["frames"]
+def test_render_stats_and_export_repeat_with_the_spotlight(tmp_path, tmp_path_factory, worker_id):
+    """The spotlight scene (spotlight, dust, haze) through `render --stats --export`: test_cli's
+    shared render, on one thread, against the same command on two: the same per-frame figures
+    (all but the timings) and the same export."""
+    def figures(folder):
+        frames = json.loads((folder / "spotlight.json").read_text())["frames"]
         for record in frames:  # all but the timings
             record.pop("ms")
             record.pop("frame_ms")
-        export = np.load(folder / "e.npz")
-        outputs.append((frames, {key: hashlib.sha256(export[key].tobytes()).hexdigest() for key in export}))
-    (frames_1, export_1), (frames_2, export_2) = outputs
+        export = np.load(folder / "spotlight.npz")
+        return frames, {key: hashlib.sha256(export[key].tobytes()).hexdigest() for key in export}
+
+    one_thread = shared_render("spotlight", tmp_path_factory, worker_id)
+    done = run_main(*render_args("spotlight", tmp_path), env=dict(os.environ, TI_CPU_MAX_NUM_THREADS="2"),
+                    timeout=900)
+    assert done.returncode == 0, done.stderr[-3000:]
+    (frames_1, export_1), (frames_2, export_2) = figures(one_thread), figures(tmp_path)
     assert frames_1 == frames_2, "--stats figures differ between 1 and 2 threads"
     assert export_1 == export_2, [key for key in export_1 if export_1[key] != export_2.get(key)]
 
