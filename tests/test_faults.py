@@ -10,6 +10,8 @@ import numpy as np
 
 from ti_sim.cache import cache_key, cached, written_atomically
 
+from .test_cli import RES_ARG  # test_cli's size: the render kernels compiled there are reused
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
@@ -21,7 +23,7 @@ def test_render_killed_while_writing_leaves_no_torn_video_or_export(tmp_path):
     """SIGKILL while the mp4 is being written (the npz, glb and usd come at the end): none of
     the outputs exists under its name; the next run writes them whole and clears the leftovers."""
     out, npz, glb, usd = tmp_path / "shot.mp4", tmp_path / "shot.npz", tmp_path / "glb", tmp_path / "shot.usdc"
-    args = [sys.executable, os.path.join(ROOT, "main.py"), "render", "--scene", "drop", "--res", "64x36",
+    args = [sys.executable, os.path.join(ROOT, "main.py"), "render", "--scene", "drop", "--res", RES_ARG,
             "--out", str(out), "--export", str(npz), "--export-glb", str(glb) + "/", "--export-usd", str(usd)]
     proc = subprocess.Popen(args + ["--frames", "600"], cwd=ROOT, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
