@@ -271,6 +271,32 @@ def test_shadow_darkens_ground_softly(env):
     rast.set_shadow_bounds((0.0, 0.0, 0.0), 10.0)
 
 
+def test_balls_cast_discs_of_their_radius_below_them(env):
+    """Two balls far apart under a light straight down: each one's shadow is a disc of its own
+    radius on the ground right below it (dark at its centre and at 0.6 radii, lit at 1.6),
+    whichever part of the shadow map it falls on; elsewhere the ground is lit."""
+    rast, scene = env
+    rast.set_material_colors(ground_a=(0.6, 0.6, 0.6), ground_b=(0.6, 0.6, 0.6))
+    rast.set_light((0.0, 1.0, 0.0), 1.8, 0.55)
+    rast.set_shadow_bounds((0.0, 0.5, 0.0), 3.0)
+    balls = [((-1.2, 1.0, -0.6), 0.3), ((1.5, 0.8, 0.9), 0.2)]
+    scene.load(spheres=balls)
+    camera = Camera(eye=(0.0, 0.6, 5.0), target=(0.0, 0.0, 0.0), fov_y_deg=70.0)
+    scene.render(rast, camera)
+    far = ground_brightness(rast, camera, [[0.0, 0.0, 0.0]])[0]
+    for (x, _, z), r in balls:
+        centre, inside, outside = ground_brightness(rast, camera, [[x, 0.0, z], [x + 0.6 * r, 0.0, z],
+                                                                   [x + 1.6 * r, 0.0, z]])
+        assert centre < far - 0.1 and inside < far - 0.1, \
+            f"no shadow below the ball at x = {x}: {centre:.3f}, {inside:.3f} against lit ground {far:.3f}"
+        assert outside == pytest.approx(far, abs=0.02), \
+            f"the ground 1.6 radii from the ball at x = {x} is shaded: {outside:.3f} against {far:.3f}"
+
+    rast.set_material_colors()
+    rast.set_light((0.45, 0.85, 0.3), 1.8, 0.55)
+    rast.set_shadow_bounds((0.0, 0.0, 0.0), 10.0)
+
+
 def test_deterministic_and_in_range(env):
     rast, scene = env
     cube = box_mesh(CUBE_LO, CUBE_HI)

@@ -87,6 +87,7 @@ class Rasterizer:
         self._sphere_light = ti.Vector.field(4, ti.f32, shape=max(1, self.max_spheres))  # x, y, depth, r
         self._sphere_index = ti.field(ti.i32, shape=max(1, self.max_spheres))  # balls in use
         self._spheres_used = ti.field(ti.i32, shape=())
+        self._sphere_box = ti.Vector.field(4, ti.i32, shape=())  # (x0, y0, x1, y1): their texels, [x0, x1) x [y0, y1)
 
         # The largest triangle needs this many items; the queue must hold at
         # least that so every binning round makes progress.
@@ -258,24 +259,37 @@ class Rasterizer:
     def _clear_shadow_with_spheres(self, sphere_center: ti.template(), sphere_radius: ti.template(),
                                    n_spheres: ti.i32):
         # Spheres go into the shadow map analytically; this also clears it. The balls in use
-        # (radius > 0) are listed first, in light space, so each texel tests only those.
+        # (radius > 0) are listed first, in light space, with the texel box that holds them
+        # all, so only the texels of that box test them (a ball covers a few hundred of the
+        # map's million texels).
         r = self._shadow_radius[None]
+        res = ti.static(self.shadow_res)
         ti.loop_config(serialize=True)
         for _ in range(1):
             used = 0
+            box = ti.Vector([res, res, 0, 0])  # first column and row, last ones + 1: empty
             for s in range(n_spheres):
                 rad = sphere_radius[s]
                 if rad > 0.0:
                     d = sphere_center[s] - self._shadow_center[None]
+                    c = ti.Vector([d.dot(self._shadow_right[None]), d.dot(self._shadow_up[None]),
+                                   d.dot(self._shadow_forward[None]) + SHADOW_DEPTH_MARGIN * r, rad])
                     self._sphere_index[used] = s
-                    self._sphere_light[used] = ti.Vector([
-                        d.dot(self._shadow_right[None]), d.dot(self._shadow_up[None]),
-                        d.dot(self._shadow_forward[None]) + SHADOW_DEPTH_MARGIN * r, rad])
+                    self._sphere_light[used] = c
                     used += 1
+                    for a in ti.static(range(2)):  # texel i's centre is at ((i + 0.5) / res * 2 - 1) r
+                        first = ti.cast(ti.floor(((c[a] - rad) / r + 1.0) * 0.5 * res - 0.5), ti.i32) - 1
+                        last = ti.cast(ti.ceil(((c[a] + rad) / r + 1.0) * 0.5 * res - 0.5), ti.i32) + 2
+                        box[a] = ti.min(box[a], ti.max(first, 0))
+                        box[a + 2] = ti.max(box[a + 2], ti.min(last, res))
             self._spheres_used[None] = used
+            self._sphere_box[None] = box
         for i, j in self._shadow_bits:
-            x = ((i + 0.5) / self.shadow_res * 2.0 - 1.0) * r
-            y = ((j + 0.5) / self.shadow_res * 2.0 - 1.0) * r
+            self._shadow_bits[i, j] = ti.bit_cast(ti.f32(INF_DEPTH), ti.i32)
+        for i, j in ti.ndrange((self._sphere_box[None][0], self._sphere_box[None][2]),
+                               (self._sphere_box[None][1], self._sphere_box[None][3])):
+            x = ((i + 0.5) / res * 2.0 - 1.0) * r
+            y = ((j + 0.5) / res * 2.0 - 1.0) * r
             best = INF_DEPTH
             for k in range(self._spheres_used[None]):
                 c = self._sphere_light[k]
