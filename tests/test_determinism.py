@@ -80,9 +80,9 @@ print(json.dumps([out, dict(dataclasses.asdict(sim.world.stats()), total_mass=si
 
 @pytest.mark.parametrize("scene_name", [STRUCK, "wall"])
 def test_cpu_reruns_are_bit_identical_across_threads_and_lengths(scene_name):
-    """The struck pillar crushes into debris and dust, wall cracks into dust: FRAMES frames on one thread
-    against the first FRAMES of a longer run on two threads, frame by frame (so the thread
-    count and the run's length both leave every bit alone)."""
+    """The struck pillar crushes into debris and dust, wall cracks into dust: FRAMES frames on
+    one thread against the first FRAMES of a longer run on two threads, frame by frame (so the
+    thread count and the run's length both leave every bit alone)."""
     two, _ = fingerprints(scene_name, FRAMES + 1, threads=2)
     one, last_one = fingerprints(scene_name, FRAMES, threads=1)
     assert len(set(two)) == FRAMES + 1, "every frame should change the state"
@@ -118,8 +118,8 @@ def test_render_stats_and_export_repeat_with_the_spotlight(tmp_path, tmp_path_fa
 @pytest.mark.vulkan
 def test_vulkan_reruns_are_bit_identical():
     """Two runs of the struck pillar's first two frames on Vulkan (Mesa's lavapipe here, about
-    50x slower than the CPU backend): the ball cracks the column and crushes elements into
-    debris and dust, and the mass is all accounted for."""
+    12 s a run): the ball cracks the column and crushes elements into debris and dust, and the
+    mass is all accounted for."""
     from .conftest import vulkan_available
     if not vulkan_available():
         pytest.skip("no Vulkan driver on this machine")

@@ -29,8 +29,7 @@ class DebrisPool:
         self.parent = ti.field(ti.i32, capacity)    # element whose Voronoi piece it is
         self.state = ti.field(ti.i32, capacity)
         self.still = ti.field(ti.i32, capacity)
-        self.count = ti.field(ti.i32, ())           # slots handed out, past the end too (pieces never
-        # free): those past the capacity went to dust, and count - capacity is the overflow
+        self.count = ti.field(ti.i32, ())           # slots handed out, past the end too (never freed)
         self.steps = ti.field(ti.i32, ())
 
     @ti.kernel
@@ -62,7 +61,8 @@ class DebrisPool:
 
     @ti.func
     def overflow(self):
-        """Pieces that found the pool full (their mass went to dust)."""
+        """Pieces that found the pool full (their mass went to dust): the slots handed out
+        past its end."""
         return ti.max(self.count[None] - self.capacity, 0)
 
     @ti.func
