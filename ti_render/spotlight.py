@@ -79,6 +79,7 @@ class Spotlight:
         self.max_spheres = int(max_spheres)
         self._sphere_index = ti.field(i32, max(1, self.max_spheres))       # the balls in use
         self._sphere_box = ti.Vector.field(4, i32, max(1, self.max_spheres))  # their texels
+        self._spheres_box = ti.Vector.field(4, i32, ())                      # the box of them all
         self._spheres_used = ti.field(i32, ())
         self._pos = ti.Vector.field(3, f32, ())
         self._fwd = ti.Vector.field(3, f32, ())
@@ -260,19 +261,26 @@ class Spotlight:
 
     @ti.kernel
     def _spheres(self, center: ti.template(), radius: ti.template(), n: i32):
-        # The balls in use (radius > 0) are listed first with their texel bounds, so a texel
-        # tests only the balls whose bounds hold it, and most test none.
+        # The balls in use (radius > 0) are listed first with their texel bounds, so only the
+        # texels of the box that holds them all are visited, each testing the balls whose
+        # bounds hold it.
         ti.loop_config(serialize=True)
         for _ in range(1):
             used = 0
+            union = ti.Vector([self.shadow_res, self.shadow_res, -1, -1])  # empty
             for k in range(n):
                 if radius[k] > 0.0:
+                    box = self._footprint(center[k], radius[k])
                     self._sphere_index[used] = k
-                    self._sphere_box[used] = self._footprint(center[k], radius[k])
+                    self._sphere_box[used] = box
                     used += 1
+                    union = ti.Vector([ti.min(union[0], box[0]), ti.min(union[1], box[1]),
+                                       ti.max(union[2], box[2]), ti.max(union[3], box[3])])
             self._spheres_used[None] = used
+            self._spheres_box[None] = union
         res = ti.static(float(self.shadow_res))
-        for i, j in self.depth_bits:
+        for i, j in ti.ndrange((self._spheres_box[None][0], self._spheres_box[None][2] + 1),
+                               (self._spheres_box[None][1], self._spheres_box[None][3] + 1)):
             best = ti.bit_cast(self.depth_bits[i, j], f32)
             for u in range(self._spheres_used[None]):
                 box = self._sphere_box[u]
