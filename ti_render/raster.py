@@ -9,7 +9,7 @@ from ti_sim.fields import HostValues
 
 from .color import SrgbCodec, srgb_to_linear_host
 from .config import AMBIENT, SKY_HORIZON, SKY_ZENITH, SUN_DIRECTION, SUN_INTENSITY
-from .shadowmap import pcf_lit
+from .shadowmap import box_union, pcf_lit
 from .triangles import MODE_DEPTH, MODE_ID, MODE_SHADOW, ORIGIN_STRIDE, TILE, TriangleRaster, \
     perspective_poly
 
@@ -87,7 +87,7 @@ class Rasterizer:
         self._sphere_light = ti.Vector.field(4, ti.f32, shape=max(1, self.max_spheres))  # x, y, depth, r
         self._sphere_index = ti.field(ti.i32, shape=max(1, self.max_spheres))  # balls in use
         self._spheres_used = ti.field(ti.i32, shape=())
-        self._sphere_box = ti.Vector.field(4, ti.i32, shape=())  # (x0, y0, x1, y1): their texels, [x0, x1) x [y0, y1)
+        self._sphere_box = ti.Vector.field(4, ti.i32, shape=())  # their texels (x0, y0, x1, y1), bounds included
 
         # The largest triangle needs this many items; the queue must hold at
         # least that so every binning round makes progress.
@@ -267,7 +267,7 @@ class Rasterizer:
         ti.loop_config(serialize=True)
         for _ in range(1):
             used = 0
-            box = ti.Vector([res, res, 0, 0])  # first column and row, last ones + 1: empty
+            union = ti.Vector([res, res, -1, -1])  # empty
             for s in range(n_spheres):
                 rad = sphere_radius[s]
                 if rad > 0.0:
@@ -277,17 +277,18 @@ class Rasterizer:
                     self._sphere_index[used] = s
                     self._sphere_light[used] = c
                     used += 1
+                    box = ti.Vector([0, 0, 0, 0])
                     for a in ti.static(range(2)):  # texel i's centre is at ((i + 0.5) / res * 2 - 1) r
                         first = ti.cast(ti.floor(((c[a] - rad) / r + 1.0) * 0.5 * res - 0.5), ti.i32) - 1
-                        last = ti.cast(ti.ceil(((c[a] + rad) / r + 1.0) * 0.5 * res - 0.5), ti.i32) + 2
-                        box[a] = ti.min(box[a], ti.max(first, 0))
-                        box[a + 2] = ti.max(box[a + 2], ti.min(last, res))
+                        last = ti.cast(ti.ceil(((c[a] + rad) / r + 1.0) * 0.5 * res - 0.5), ti.i32) + 1
+                        box[a], box[a + 2] = ti.max(first, 0), ti.min(last, res - 1)
+                    union = box_union(union, box)
             self._spheres_used[None] = used
-            self._sphere_box[None] = box
+            self._sphere_box[None] = union
         for i, j in self._shadow_bits:
             self._shadow_bits[i, j] = ti.bit_cast(ti.f32(INF_DEPTH), ti.i32)
-        for i, j in ti.ndrange((self._sphere_box[None][0], self._sphere_box[None][2]),
-                               (self._sphere_box[None][1], self._sphere_box[None][3])):
+        for i, j in ti.ndrange((self._sphere_box[None][0], self._sphere_box[None][2] + 1),
+                               (self._sphere_box[None][1], self._sphere_box[None][3] + 1)):
             x = ((i + 0.5) / res * 2.0 - 1.0) * r
             y = ((j + 0.5) / res * 2.0 - 1.0) * r
             best = INF_DEPTH

@@ -1,7 +1,7 @@
 """Shadow-map lookups shared by the key light's map (raster) and the spotlight's map: the
-bilinear depth comparison and the 3x3 percentage-closer filter over it (pcf_lit), and
-ShadowTiles, which skips the filter's 36 comparisons where a tile's depth range decides them
-all. The spotlight uses the tiles: its map is looked up at every dust sample of the volume
+bilinear depth comparison and the 3x3 percentage-closer filter over it (pcf_lit), the texel
+box that holds several balls' footprints (box_union), and ShadowTiles, which skips the
+filter's 36 comparisons where a tile's depth range decides them all. The spotlight uses the tiles: its map is looked up at every dust sample of the volume
 pass, most of them far from a shadow edge. The key light does not: the camera's pixels are
 looked up once each, and on the wall the tiles' upkeep (1 ms a frame for 1024^2 texels)
 cost more than they saved (lit faces tilted towards the sun fall back to the filter)."""
@@ -46,6 +46,14 @@ def pcf_lit(depth_bits: ti.template(), res: ti.template(), x, y, spread, ref):
     for a, b in ti.static(ti.ndrange((-1, 2), (-1, 2))):
         lit += bilinear_lit(depth_bits, res, x + a * spread, y + b * spread, ref)
     return lit / 9.0
+
+
+@ti.func
+def box_union(a, b):
+    """The smallest texel box (x0, y0, x1, y1), bounds included, holding boxes a and b (the
+    ball passes of both maps visit only the box of all their balls; (res, res, -1, -1) is
+    the empty box)."""
+    return ti.Vector([ti.min(a[0], b[0]), ti.min(a[1], b[1]), ti.max(a[2], b[2]), ti.max(a[3], b[3])])
 
 
 @ti.data_oriented

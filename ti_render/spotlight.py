@@ -41,7 +41,7 @@ import taichi as ti
 
 from ti_sim.fields import HostValues
 
-from .shadowmap import ShadowTiles
+from .shadowmap import ShadowTiles, box_union
 from .triangles import MODE_SPOT, TILE, TriangleRaster, perspective_poly
 
 f32, i32 = ti.f32, ti.i32
@@ -274,8 +274,7 @@ class Spotlight:
                     self._sphere_index[used] = k
                     self._sphere_box[used] = box
                     used += 1
-                    union = ti.Vector([ti.min(union[0], box[0]), ti.min(union[1], box[1]),
-                                       ti.max(union[2], box[2]), ti.max(union[3], box[3])])
+                    union = box_union(union, box)
             self._spheres_used[None] = used
             self._spheres_box[None] = union
         res = ti.static(float(self.shadow_res))
