@@ -44,6 +44,10 @@ class NeighborGrid:
         self.rebuild = ti.field(ti.i32, ())
         self.rebuilds = ti.field(ti.i32, ())
         self.overflow = ti.field(ti.i32, ())
+        # Who empties the buckets before a rebuild: on the CPU the serial decide() in place (a
+        # parallel task costs 16-22 us of dispatch, more than the memset); on a GPU one thread
+        # would write the whole table alone, so a parallel loop in stage_insert does it
+        self.clear_in_decide = ti.lang.impl.current_cfg().arch in (ti.x64, ti.arm64)
 
     @ti.kernel
     def clear(self):
@@ -86,17 +90,21 @@ class NeighborGrid:
 
     @ti.func
     def decide(self):
-        """Serial: whether this substep rebuilds, and if so the buckets emptied (called from a
-        serial loop: a memset, dearer as a parallel task than done in place)."""
+        """Serial: whether this substep rebuilds, and if so (on the CPU) the buckets emptied."""
         self.rebuild[None] = self.drift_exceeded[None]
         if self.rebuild[None]:
             self.drift_exceeded[None] = 0
             self.rebuilds[None] += 1
-            for h in range(self.table_size):
-                self.cell_count[h] = 0
+            if ti.static(self.clear_in_decide):
+                for h in range(self.table_size):
+                    self.cell_count[h] = 0
 
     @ti.func
     def stage_insert(self):
+        if ti.static(not self.clear_in_decide):
+            for h in self.cell_count:
+                if self.rebuild[None]:
+                    self.cell_count[h] = 0
         for i in self.state.u:
             if self.rebuild[None]:
                 cell = self.cell_of(self.position(i))
