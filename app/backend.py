@@ -21,11 +21,16 @@ much, so they would keep compiling each other's kernels again. Its control-flow-
 optimisation pass is skipped: a cold 3-frame render of the wall takes 37 s instead of 62 s,
 and substeps and drawing run no slower (interleaved bench sim and bench realtime runs agree
 within 1-4%)."""
-CPU_COMPILE_OPTIONS = dict(advanced_optimization=False)
+CPU_COMPILE_OPTIONS = dict(advanced_optimization=False, fast_math=False)
 """On the CPU, Taichi's own IR optimisations are skipped too (LLVM optimises the same loops
 again): a cold 3-frame render of the wall takes 29 s instead of 40 s, and wall frames simulate
 and draw as fast (4 interleaved pairs of 12 frames at 320x180: sim median 880 ms [818, 975]
-against 906 [796, 960], raster 31.2 ms against 30.7)."""
+against 906 [796, 960], raster 31.2 ms against 30.7). Fast math is off, so that a float
+expression rounds the same wherever LLVM places it: one thread then runs the solver's loops
+serially with the bits of two threads' parallel loops (ti_sim/dispatch.py). The wall at
+640x360 simulates and draws as fast without it (two interleaved pairs of 12-frame renders:
+sim 625 and 674 ms per frame against 655 and 780, drawing 43.0 and 42.9 ms against 41.5 and
+47.9)."""
 
 
 def lighten_kernel_frontend():

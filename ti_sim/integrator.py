@@ -7,7 +7,8 @@ is handed out in element and bond order by serial stages, so a CPU run repeats b
 any thread count. Stages a scene does not need (sleeping, crushing, dust) compile to nothing.
 Loops over one value or a few balls are serial (`ti.loop_config(serialize=True)`): on the CPU
 every parallel loop costs 16-22 us of thread-pool dispatch (one or two threads), however
-little it does, which is most of a substep on a small world.
+little it does, which is most of a substep on a small world. On one CPU thread every loop is
+serial (`self.serial`, see dispatch.py).
 """
 import taichi as ti
 
@@ -15,6 +16,7 @@ from . import bonds as bondlib
 from . import contacts as contactlib
 from . import crushing
 from . import debris as debrislib
+from .dispatch import serial_loops
 from .rigid import quat_from_rotvec, quat_mul, vec3
 
 MAX_PIECES_PER_ELEMENT = 4096
@@ -42,6 +44,7 @@ class Integrator:
         self.crush, self.debris, self.dust, self.seed = crush, debris, dust, seed
         self.crushing, self.has_dust = crush is not None, dust is not None  # ti.static flags
         self.sleeping = hasattr(state, "asleep")
+        self.serial = serial_loops()  # ti.static
         n, nb = model.n_elements, max(model.n_bonds, 1)
         if self.has_dust:
             self.crack_dust = ti.field(ti.f32, nb)  # kg of powder from bond b's crack this substep
@@ -182,7 +185,8 @@ class Integrator:
         # the substep's start; nothing here writes what another element reads, so the outcome
         # is independent of thread order
         m, s, g = self.model, self.state, self.grid
-        for i in s.u:
+        ti.loop_config(serialize=self.serial)
+        for i in range(self.model.n_elements):
             g.build_list(i)
             if ti.static(self.sleeping):
                 threshold = m.sleep_speed[None]
@@ -220,6 +224,7 @@ class Integrator:
     @ti.func
     def stage_bonds(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
         m, s = self.model, self.state
+        ti.loop_config(serialize=self.serial)
         for b in range(m.n_bonds):
             i, j = m.bond_pair[b][0], m.bond_pair[b][1]
             if self.still(i) and self.still(j):
@@ -279,7 +284,8 @@ class Integrator:
     @ti.func
     def stage_element_forces(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
         m, s, g = self.model, self.state, self.grid
-        for i in s.u:
+        ti.loop_config(serialize=self.serial)
+        for i in range(self.model.n_elements):
             if ti.static(self.sleeping):
                 if self.still(i) and not m.kinematic[i]:
                     # a sleeper wakes at once when the pull of its bonds changes (a neighbour
@@ -380,7 +386,8 @@ class Integrator:
     def stage_integrate(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
         # symplectic Euler: v(t+dt) from F(t), then x(t+dt) from v(t+dt); q by the exp map
         m, s = self.model, self.state
-        for i in s.u:
+        ti.loop_config(serialize=self.serial)
+        for i in range(self.model.n_elements):
             v_old, w_old = s.v[i], s.w[i]
             still = self.still(i) and not m.kinematic[i]
             if not s.alive[i] or still:
@@ -442,7 +449,8 @@ class Integrator:
     def stage_crush(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
         if ti.static(self.crushing):
             s = self.state
-            for i in s.u:
+            ti.loop_config(serialize=self.serial)
+            for i in range(self.model.n_elements):
                 if self.crush_due[None]:
                     if s.crush_pending[i] and s.alive[i]:
                         _, self.crush_dust[i] = self.crush_element(i, True)
@@ -516,6 +524,7 @@ class Integrator:
     @ti.func
     def stage_debris(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
         if ti.static(self.crushing):
+            ti.loop_config(serialize=self.serial)
             for k in range(self.debris.live_count()):
                 if debris_dt > 0.0:
                     self.step_debris(k, debris_dt)

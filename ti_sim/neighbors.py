@@ -8,6 +8,8 @@ import math
 
 import taichi as ti
 
+from .dispatch import on_cpu, serial_loops
+
 NEIGHBOR_SKIN = 0.25
 """Verlet skin as a fraction of the mean element radius: larger means fewer rebuilds but more
 candidates per element."""
@@ -47,7 +49,8 @@ class NeighborGrid:
         # Who empties the buckets before a rebuild: on the CPU the serial decide() in place (a
         # parallel task costs 16-22 us of dispatch, more than the memset); on a GPU one thread
         # would write the whole table alone, so a parallel loop in stage_insert does it
-        self.clear_in_decide = ti.lang.impl.current_cfg().arch in (ti.x64, ti.arm64)
+        self.clear_in_decide = on_cpu()
+        self.serial = serial_loops()  # ti.static: on one CPU thread every loop is serial
 
     @ti.kernel
     def clear(self):
@@ -102,10 +105,11 @@ class NeighborGrid:
     @ti.func
     def stage_insert(self):
         if ti.static(not self.clear_in_decide):
-            for h in self.cell_count:
+            for h in range(self.table_size):
                 if self.rebuild[None]:
                     self.cell_count[h] = 0
-        for i in self.state.u:
+        ti.loop_config(serialize=self.serial)
+        for i in range(self.model.n_elements):
             if self.rebuild[None]:
                 cell = self.cell_of(self.position(i))
                 self.grid_cell[i] = cell
@@ -121,7 +125,8 @@ class NeighborGrid:
     @ti.func
     def stage_sort(self):
         # insertion order depends on threads; sorting each bucket makes force sums repeatable
-        for h in self.cell_count:
+        ti.loop_config(serialize=self.serial)
+        for h in range(self.table_size):
             count = ti.min(self.cell_count[h], self.cell_capacity) if self.rebuild[None] else 0
             for a in range(1, count):
                 key = self.cell_items[h, a]
