@@ -29,8 +29,8 @@ against 906 [796, 960], raster 31.2 ms against 30.7). Fast math is off, so that 
 expression rounds the same wherever LLVM places it: one thread then runs the solver's loops
 serially with the bits of two threads' parallel loops (ti_sim/dispatch.py). The wall at
 640x360 simulates and draws as fast without it (two interleaved pairs of 12-frame renders:
-sim 625 and 674 ms per frame against 655 and 780, drawing 43.0 and 42.9 ms against 41.5 and
-47.9)."""
+sim 625 and 674 ms per frame against 655 and 780, raster 43.0 and 42.9 ms against 41.5 and
+47.9; bench sim at 16k elements, 9.96 and 9.89 ms a substep against 10.57 and 9.87)."""
 
 
 def lighten_kernel_frontend():
