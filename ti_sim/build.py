@@ -49,7 +49,7 @@ def dust_grid_for(config, packing):
     return DustGrid(config, lo, hi, closed=config.room)
 
 
-SETTLE_VERSION = 2  # 2: contacts with a tangential spring, softened to 10 substeps
+SETTLE_VERSION = 3  # 2: contacts with a tangential spring, softened to 10 substeps; 3: fast math off on the CPU
 
 
 def settle_in_place(world, packing, anchored, duration):
