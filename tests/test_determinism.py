@@ -31,8 +31,9 @@ STRUCK = "struck pillar"
 
 def fingerprints(scene_name: str, frames: int, arch: str = "cpu", threads: int | None = None):
     """(per-frame hashes of the state and the stats, the last frame's stats as a dict, with
-    the object's mass as "total_mass") of `scene_name` (or STRUCK), simulated in a fresh
-    process (the thread count is fixed when Taichi starts)."""
+    the object's mass as "total_mass" and whether the solver's loops ran serially as
+    "serial_loops") of `scene_name` (or STRUCK), simulated in a fresh process (the thread
+    count is fixed when Taichi starts)."""
     frame_dt = STRUCK_FRAME if scene_name == STRUCK else 1.0 / 30.0
     code = f"""
 import hashlib, json, sys
@@ -68,7 +69,8 @@ for _ in range({frames}):
     h.update(repr(sim.world.stats()).encode())
     out.append(h.hexdigest())
 import dataclasses
-print(json.dumps([out, dict(dataclasses.asdict(sim.world.stats()), total_mass=sim.world.total_mass)]))
+print(json.dumps([out, dict(dataclasses.asdict(sim.world.stats()), total_mass=sim.world.total_mass,
+                            serial_loops=sim.world.integrator.serial)]))
 """
     env = {key: value for key, value in os.environ.items() if key != "TI_CPU_MAX_NUM_THREADS"}
     done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True,
@@ -81,10 +83,13 @@ print(json.dumps([out, dict(dataclasses.asdict(sim.world.stats()), total_mass=si
 @pytest.mark.parametrize("scene_name", [STRUCK, "wall"])
 def test_cpu_reruns_are_bit_identical_across_threads_and_lengths(scene_name):
     """The struck pillar crushes into debris and dust, wall cracks into dust: FRAMES frames on
-    one thread against the first FRAMES of a longer run on two threads, frame by frame (so the
-    thread count and the run's length both leave every bit alone)."""
-    two, _ = fingerprints(scene_name, FRAMES + 1, threads=2)
+    one thread (the solver's loops serial) against the first FRAMES of a longer run on two
+    threads (parallel), frame by frame (so the thread count, the loops' dispatch and the
+    run's length all leave every bit alone)."""
+    two, last_two = fingerprints(scene_name, FRAMES + 1, threads=2)
     one, last_one = fingerprints(scene_name, FRAMES, threads=1)
+    assert last_one["serial_loops"] and not last_two["serial_loops"], \
+        "one thread should run the solver's loops serially and two in parallel (ti_sim/dispatch.py)"
     assert len(set(two)) == FRAMES + 1, "every frame should change the state"
     assert sum(last_one["bonds_broken"].values()) > 0, "the compared frames should have broken bonds"
     if scene_name == STRUCK:
