@@ -85,6 +85,7 @@ class DustGrid(PressureProjection):
         self.pressure_next = ti.field(f32, n)  # Jacobi's second buffer
         self.divergence = ti.field(f32, n)     # 1/s
         self.solid = ti.field(i32, n)          # number of bodies covering the cell centre
+        self.stencil = ti.field(i32, n)        # the pressure row's open neighbours (dust_pressure.py)
         self.solid_velocity = ti.Vector.field(3, f32, n)  # m/s, mean velocity of those bodies
         self.source_mass = ti.field(f32, n)               # kg per cell, cleared by step
         self.source_momentum = ti.Vector.field(3, f32, n)  # kg m/s per cell, cleared by step

@@ -27,6 +27,7 @@ class PressureProjection:
         if reset_pressure:
             self.pressure.fill(0)
         self._enforce_boundaries()
+        self._mark_stencil()
         self._compute_divergence(self.divergence_max_before)
         if solver == "rbgs":
             launches, rest = divmod(iterations, RBGS_ITERATIONS_PER_LAUNCH)
@@ -104,20 +105,42 @@ class PressureProjection:
             self.divergence[c] = div
             ti.atomic_max(out[None], ti.abs(div))
 
+    @ti.kernel
+    def _mark_stencil(self):
+        """Each cell's neighbours in its pressure row, once per projection (the solids stay
+        put during it): bit n = 2 d + (1 if +e_d else 0) set when that neighbour is not
+        blocked, bit 6 + n when it is also inside the grid (an open ghost has phi = 0). The
+        sweeps then read one word instead of evaluating six boundary tests, which keeps the
+        eight unrolled sweeps of a launch small to compile."""
+        for c in ti.grouped(self.density):
+            bits = 0
+            for d in ti.static(range(3)):
+                for side in ti.static(range(2)):
+                    nb = c
+                    nb[d] += 2 * side - 1
+                    blocked, outside = self._blocked(nb)
+                    if blocked == 0:
+                        bits |= 1 << (2 * d + side)
+                        if outside == 0:
+                            bits |= 1 << (6 + 2 * d + side)
+            self.stencil[c] = bits
+
     @ti.func
     def _relaxed(self, field: ti.template(), c):
         """phi_c solving the 7-point Poisson row sum_nb (phi_nb - phi_c) / h^2 = div_c, the
-        sum over non-blocked neighbours (Neumann at walls and solids), open ghosts phi = 0."""
+        sum over non-blocked neighbours (Neumann at walls and solids), open ghosts phi = 0;
+        the neighbours in the order -x, +x, -y, +y, -z, +z (_mark_stencil's bits)."""
+        bits = self.stencil[c]
         total, count = 0.0, 0.0
-        for d in ti.static(range(3)):
-            for sgn in ti.static((-1, 1)):
-                nb = c
-                nb[d] += sgn
-                blocked, outside = self._blocked(nb)
-                if blocked == 0:
-                    count += 1.0
-                    if outside == 0:
-                        total += field[nb]
+        for n in range(6):
+            if (bits >> n) & 1:
+                count += 1.0
+                if (bits >> (6 + n)) & 1:
+                    step = 2 * (n & 1) - 1
+                    axis = n >> 1
+                    nb = c + ti.Vector([ti.select(axis == 0, step, 0), ti.select(axis == 1, step, 0),
+                                        ti.select(axis == 2, step, 0)])
+                    total += field[nb]
         value = 0.0
         if count > 0.0:
             value = (total - ti.static(self.h * self.h) * self.divergence[c]) / count
