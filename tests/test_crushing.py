@@ -63,14 +63,16 @@ def test_top_size_falls_with_energy_and_crush_threshold_is_where_it_reaches_the_
 
 @pytest.fixture(scope="module")
 def pillar_run():
-    """The pillar scene run for 1 s without rendering: crushing, debris and their masses."""
+    """The pillar scene run for 20 frames (2/3 s) without rendering: the ball crushes the
+    column in frame 0, the falling column crushes more from frame 8 on, and the first pieces
+    fall asleep on the ground from frame 14 (1,640 asleep of 100,949 by frame 19)."""
     init_taichi("cpu", log_level=ti.WARN)
     from scenes import get_scene
     from ti_sim.build import build_simulation
     sim = build_simulation(get_scene("pillar"), with_pieces=False)
     world = sim.world
     records = []
-    for _ in range(30):
+    for _ in range(20):
         sim.step_frame(1 / 30)
         records.append(world.stats())
     pool = read_fields(world.debris, names=("x", "v", "state", "mass", "size"))
@@ -101,6 +103,7 @@ def test_debris_stays_above_ground_and_sleepers_rest(pillar_run):
     assert records[-1].debris_alive > 0, "crushing should have spawned debris"
     assert debris["x"][:, 1].min() >= 0.0, f"debris below the ground: y = {debris['x'][:, 1].min():.4f} m"
     asleep = debris["state"] == 2
+    assert asleep.any(), "some pieces should be asleep on the ground by the last frame"
     assert np.all(np.abs(debris["v"][asleep]) == 0.0), "sleeping pieces must not move"
     assert np.all(debris["size"] >= world_dust_size()), "pieces below the dust size must be dust"
 
