@@ -97,7 +97,7 @@ class Integrator:
     @ti.func
     def still(self, i):
         """Asleep this substep (a crushed element is not: its bonds must see it go)."""
-        s = False
+        s = 0  # i32, as the fields' `and` is (a bool here made Taichi warn of lost precision)
         if ti.static(self.sleeping):
             s = self.state.alive[i] and self.state.asleep_next[i]
         return s
