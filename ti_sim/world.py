@@ -212,7 +212,8 @@ class World:
         slot = s.projectiles_used % s.n_projectiles
         s.projectiles_used += 1
         if self.guards.energy_budget is not None:
-            g = np.asarray(self.model.gravity[None].to_numpy(), np.float64)
+            # the host's copy, as the field holds it (a Python-scope read compiles an accessor)
+            g = np.asarray(self.model.parameters.values["gravity"], np.float32).astype(np.float64)
             self.guards.energy_budget += projectile.mass * (
                 0.5 * float(np.dot(projectile.velocity, projectile.velocity)) - float(np.dot(g, projectile.position)))
         s.spawn(slot, projectile.position, projectile.velocity, projectile.radius, projectile.mass)
