@@ -32,7 +32,7 @@ class DebrisPool:
         self.count = ti.field(ti.i32, ())           # slots handed out, past the end too (never freed)
         self.steps = ti.field(ti.i32, ())
 
-    @ti.kernel
+    @ti.func
     def clear(self):
         self.count[None] = 0
         self.steps[None] = 0

@@ -64,7 +64,7 @@ class Guards:
         self.energy_budget = None  # J; set after the first substep since a reset
         self.driven = False
 
-    @ti.kernel
+    @ti.func
     def clear(self):
         for k in self.first_nonfinite:
             self.first_nonfinite[k] = NONE_BAD

@@ -52,7 +52,7 @@ class NeighborGrid:
         self.clear_in_decide = on_cpu()
         self.serial = serial_loops()  # ti.static: on one CPU thread every loop is serial
 
-    @ti.kernel
+    @ti.func
     def clear(self):
         """Nothing binned: the next substep builds the grid and lists anew."""
         self.drift_exceeded[None] = 1

@@ -110,9 +110,10 @@ class State:
         write_fields(self, snapshot)
         self.time, self.projectiles_used = snapshot["time"], snapshot["projectiles_used"]
 
-    @ti.kernel
+    @ti.func
     def clear(self):
-        """All bonds intact, no projectiles, no energies, counters and the log at zero."""
+        """All bonds intact, no projectiles, no energies, counters and the log at zero (from
+        the top level of World.clear_dynamic's kernel)."""
         for b in self.bond_state:
             self.bond_state[b] = bondlib.INTACT
             self.bond_energy[b] = 0.0

@@ -14,6 +14,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import taichi as ti
 
 from . import bonds as bondlib
 from .config import CrushConfig, MaterialConfig, Projectile, SolverConfig
@@ -57,6 +58,7 @@ class FrameStats:
     """kg turned into dust by crushing (and pool overflow)"""
 
 
+@ti.data_oriented
 class World:
     """Elements (spheres with pose), pore springs and projectiles of one scene.
 
@@ -137,17 +139,24 @@ class World:
         """Back to the initial state: all bonds intact, no projectiles, t = 0."""
         s = self.state
         write_fields(s, self.initial, names=self.initial)
-        s.clear()
-        self.grid.clear()
-        self.guards.clear()
-        if self.crushing:
-            self.debris.clear()
+        self.clear_dynamic()
         s.time = 0.0
         s.projectiles_used = 0
         self.debris_clock = 0.0
         self.guards.energy_budget = None  # J; set after the next substep (see check_energy)
         self.guards.driven = False
         self.substeps_unchecked = 0
+
+    @ti.kernel
+    def clear_dynamic(self):
+        """The state's bonds, projectiles, energies and counters, the neighbour grid, the
+        guards and the debris pool back to empty, in one launch: on the CPU a kernel costs
+        about 80 ms to compile however small, and these were four."""
+        self.state.clear()
+        self.grid.clear()
+        self.guards.clear()
+        if ti.static(self.crushing):
+            self.debris.clear()
 
     def snapshot(self) -> dict:
         """The whole dynamic state on the host: elements, bonds, projectiles, the neighbour
