@@ -345,7 +345,7 @@ class DustGrid(PressureProjection):
         for i in range(model.n_elements):
             if state.alive[i] != 0:  # crushed elements no longer block the air
                 self._cover_sphere(model.rest_position[i] + state.u[i], model.radius[i], state.v[i])
-        for p in range(state.n_projectiles):
+        for p in range(state.proj_in_use[None]):
             if state.proj_active[p] != 0:
                 self._cover_sphere(state.proj_x[p], state.proj_radius[p], state.proj_v[p])
 

@@ -127,7 +127,7 @@ class Guards:
             for blk in range((n + REDUCE_BLOCK - 1) // REDUCE_BLOCK):
                 part += self.element_part[blk]
             kinetic, lift = part[0], 0.0
-            for p in range(s.n_projectiles):
+            for p in range(s.proj_in_use[None]):
                 if s.proj_active[p]:
                     kinetic += s.proj_kinetic[p]
                     lift -= s.proj_mass[p] * m.gravity[None].dot(s.proj_x[p])

@@ -205,7 +205,7 @@ class Integrator:
                         j = g.neighbors[i, n]
                         if self.moving(j, threshold) and (self.position(j) - xi).norm() < reach + m.radius[j]:
                             asleep = 0
-                    for p in range(s.n_projectiles):
+                    for p in range(s.proj_in_use[None]):
                         if s.proj_active[p] and (s.proj_x[p] - xi).norm() < reach + s.proj_radius[p]:
                             asleep = 0
                     if not asleep:
@@ -346,7 +346,7 @@ class Integrator:
             force += f
             torque += tq
             energy += e
-            for p in range(s.n_projectiles):
+            for p in range(s.proj_in_use[None]):
                 if s.proj_active[p]:
                     f, tq, e, slip = vec3(0.0), vec3(0.0), 0.0, vec3(0.0)
                     if s.alive[i] and g.in_grid[i]:
@@ -369,7 +369,7 @@ class Integrator:
     def stage_projectile_forces(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
         s, g = self.state, self.grid
         ti.loop_config(serialize=True)  # a few balls at most: not worth a parallel dispatch
-        for p in range(s.n_projectiles):
+        for p in range(s.proj_in_use[None]):
             force = vec3(0.0)
             if s.proj_active[p]:
                 force = s.proj_mass[p] * self.model.gravity[None]
@@ -413,7 +413,7 @@ class Integrator:
             if ti.static(self.crushing):
                 self.count_crush_pieces(i)
         ti.loop_config(serialize=True)
-        for p in range(s.n_projectiles):
+        for p in range(s.proj_in_use[None]):
             if s.proj_active[p]:
                 v_old = s.proj_v[p]
                 v_new = v_old + dt * s.proj_force[p] / s.proj_mass[p]
@@ -590,7 +590,7 @@ class Integrator:
         `respond`, also push it out to that body's surface and bounce it."""
         d, s = self.debris, self.state
         touching = False
-        for q in range(s.n_projectiles):
+        for q in range(s.proj_in_use[None]):
             if s.proj_active[q]:
                 delta = d.x[k] - s.proj_x[q]
                 dist = delta.norm()

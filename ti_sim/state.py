@@ -17,6 +17,7 @@ Fields (N elements, B bonds, P projectile slots; float32 unless said, SI units):
 | bond_energy | (B,) | J |
 | proj_x, proj_v | (P, 3) | projectile centre m, velocity m/s |
 | proj_radius, proj_mass, proj_active | (P,) | m, kg, i32 (inactive slots have radius 0) |
+| proj_in_use | () i32 | slots 0..proj_in_use-1 have held a projectile since the reset: the projectile loops stop there |
 | contact_partner, contact_slip, contact_count | (N, C, 2) i32, (N, C, 2, 3), (N, 2) i32 | each element's touching neighbours and the tangential spring's stretch toward each (m, j's contact point from i's), double-buffered: a substep reads half `contact_parity` and writes the other |
 | ground_slip | (N, 3) | the same against the ground |
 | proj_slip, proj_pair_force | (N, P, 3) | against each projectile; the force of that contact on the element this substep, N |
@@ -74,6 +75,7 @@ class State:
         self.proj_radius = ti.field(f32, p)
         self.proj_mass = ti.field(f32, p)
         self.proj_active = ti.field(i32, p)
+        self.proj_in_use = ti.field(i32, ())
         self.proj_force = ti.Vector.field(3, f32, p)
         self.proj_kinetic = ti.field(f32, p)
         c = solver.neighbor_capacity
@@ -117,6 +119,7 @@ class State:
         for b in self.bond_state:
             self.bond_state[b] = bondlib.INTACT
             self.bond_energy[b] = 0.0
+        self.proj_in_use[None] = 0
         for p in self.proj_active:
             self.proj_active[p] = 0
             self.proj_radius[p] = 0.0  # inactive balls are not drawn
@@ -154,6 +157,7 @@ class State:
         self.proj_radius[slot] = radius
         self.proj_mass[slot] = mass
         self.proj_active[slot] = 1
+        self.proj_in_use[None] = ti.max(self.proj_in_use[None], slot + 1)
         self.proj_force[slot] = ti.math.vec3(0.0)
         self.proj_ground_slip[slot] = ti.math.vec3(0.0)
         for i in self.u:  # a reused slot starts with no contacts
