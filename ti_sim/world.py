@@ -5,7 +5,8 @@ with the host API (reset, throw, advance, settle, stats).
   the stable step bound, the run-time parameters.
 - `state` (ti_sim/state.py): what a substep advances: poses, velocities, bonds, projectiles.
 - `grid` (ti_sim/neighbors.py): the hash grid and Verlet lists.
-- `integrator` (ti_sim/integrator.py, its crushing and debris stages in crush_stages.py): the stages of a substep and the megakernel.
+- `integrator` (ti_sim/integrator.py; its crushing and debris stages in crush_stages.py): the
+  stages of a substep and the megakernel.
 - `guards` (ti_sim/guards.py): the NaN and energy checks and the stats reduction.
 The renderer and the exporters read `model` and `state` fields; their modules' docstrings give
 each field's shape, dtype and unit.
