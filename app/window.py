@@ -38,8 +38,9 @@ SIM_MIN_MS = 15.0
 the window then shows slow motion (and says so) rather than freezing the action."""
 OUT_DIR = "out"
 LIVE_RANGES = {"ball_speed": (1.0, 60.0), "ball_radius": (0.03, 0.6), "ball_density": (500.0, 12000.0),
-               "restitution": (0.05, 1.0), "friction": (0.0, 1.5)}
-"""The live sliders' ranges: m/s, m, kg/m^3, and the contacts' restitution and friction."""
+               "restitution": (0.05, 1.0), "friction": (0.0, 1.5), "rolling_friction": (0.0, 1.0)}
+"""The live sliders' ranges: m/s, m, kg/m^3, and the contacts' restitution, friction and rolling
+resistance."""
 REBUILD_RANGES = {"youngs_modulus": (1e6, 5e8), "strength": (0.2, 5.0)}
 """The sliders that rebuild the scene: Young's modulus, Pa, and a multiplier of the break limits."""
 """Where P (screenshots) and V (recordings) write, relative to the working folder."""
@@ -93,7 +94,8 @@ class WindowApp:
         m, ball = scene.material, scene.click_projectile
         self.settings = {"ball_speed": scene.click_speed, "ball_radius": ball.radius,
                          "ball_density": ball.density, "restitution": m.restitution,
-                         "friction": m.friction, "youngs_modulus": m.youngs_modulus,
+                         "friction": m.friction, "rolling_friction": m.rolling_friction,
+                         "youngs_modulus": m.youngs_modulus,
                          "strength": 1.0, "dust": scene.dust.enabled, "debris": scene.crush.enabled,
                          "volume": self.look.get("volume_method", "hull"),
                          "samples": self.look.get("volume_samples") or 0,
@@ -288,14 +290,17 @@ class WindowApp:
             mass = st["ball_density"] * 4.0 / 3.0 * np.pi * st["ball_radius"] ** 3
             g.text(f"mass {mass:.1f} kg")
             g.text("contacts (live):")
-            contact = (st["restitution"], st["friction"])
+            names = ("restitution", "friction", "rolling_friction")
+            contact = tuple(st[name] for name in names)
             st["restitution"] = g.slider_float("restitution", st["restitution"], *LIVE_RANGES["restitution"])
             st["friction"] = g.slider_float("friction", st["friction"], *LIVE_RANGES["friction"])
-            if (st["restitution"], st["friction"]) != contact:   # field writes only on a change
+            st["rolling_friction"] = g.slider_float("rolling friction", st["rolling_friction"],
+                                                    *LIVE_RANGES["rolling_friction"])
+            if tuple(st[name] for name in names) != contact:   # field writes only on a change
                 try:  # the stable step follows the contacts; a fixed solver.dt may not allow it
-                    self.shot.world.set_parameters(restitution=st["restitution"], friction=st["friction"])
+                    self.shot.world.set_parameters(**{name: st[name] for name in names})
                 except ConfigError as err:
-                    st["restitution"], st["friction"] = contact
+                    st.update(zip(names, contact))
                     self.notice = f"refused: {err}"  # shown in the stats panel
                     print(f"warning: {err}", file=sys.stderr, flush=True)
             g.text("dust renderer (live):")
@@ -327,7 +332,8 @@ class WindowApp:
         st, scene = self.settings, self.shot.scene
         m, k = scene.material, st["strength"]
         material = replace(m, youngs_modulus=st["youngs_modulus"], restitution=st["restitution"],
-                           friction=st["friction"], tensile_strain_limit=m.tensile_strain_limit * k,
+                           friction=st["friction"], rolling_friction=st["rolling_friction"],
+                           tensile_strain_limit=m.tensile_strain_limit * k,
                            shear_strain_limit=m.shear_strain_limit * k,
                            bending_angle_limit=m.bending_angle_limit * k,
                            twist_angle_limit=m.twist_angle_limit * k)

@@ -8,7 +8,8 @@ tan(theta) >= 3.5 mu (1 + e) the contact slides throughout, v_t'/v_t = 1 - mu (1
 tan(theta) and omega R = 2.5 mu (1 + e) v_n; below it the contact point stops slipping and
 v_t' = 5/7 v_t (a compliant contact's slip rebounds a little: see the rolling-branch test). Chung & Ooi (Granular Matter 13:643, 2011), Test 4 (alumina, e = 0.98, mu =
 0.092): v_t'/v_t rises from about 0.6 at small angles to 1 at grazing incidence, and the
-spin peaks at the transition.
+spin peaks at the transition. Rolling resistance (type A, Ai, Chen, Rotter & Ooi, Powder
+Technology 206:269, 2011): a ball rolling on level ground slows at mu_r g / (1 + I / (m r^2)).
 """
 import math
 
@@ -108,6 +109,37 @@ def test_oblique_impact_slides_as_the_rigid_body_solution(cpu, friction, restitu
         assert ratio == pytest.approx(rigid, rel=0.02)
         assert spin == pytest.approx(rigid_spin, rel=0.02)
         assert normal == pytest.approx(restitution, rel=0.03)
+
+
+def test_rolling_resistance_slows_a_rolling_ball_at_the_closed_form_rate_and_stops_it(cpu):
+    """A ball rolling without slip on level ground under the couple mu_r R F_n (R = r against the
+    ground, F_n = m g): m a = F_t and I alpha = -(F_t + mu_r m g) r give a = -mu_r g / (1 + I /
+    (m r^2)), 5/7 mu_r g for a solid sphere, until it stops at v0 / |a|; then it stays put (the
+    couple never turns the roll back). At mu_r = 0 it rolls on at v0. At the default step."""
+    v0, mu_r = 0.5, 0.1
+    world = World(spheres([[0.0, RADIUS, 0.0]], RADIUS),
+                  MaterialConfig(friction=0.5, restitution=0.5, rolling_friction=mu_r), SolverConfig())
+    mass, inertia = world.model.host["mass"][0], world.model.host["inertia"][0]
+    rate = mu_r * 9.81 / (1.0 + inertia / (mass * RADIUS ** 2))
+
+    def roll(seconds):
+        world.reset()
+        world.set_state(v=np.array([[v0, 0.0, 0.0]], np.float32), w=np.array([[0.0, 0.0, -v0 / RADIUS]], np.float32))
+        world.advance(seconds)
+        st = world.read_state()
+        return float(st["v"][0, 0]), float(-st["w"][0, 2] * RADIUS)
+
+    t = 0.4
+    v, spin = roll(t)
+    print(f"after {t} s: v {v:.4f} m/s, omega r {spin:.4f} (closed form {v0 - rate * t:.4f}); stops at {v0 / rate:.3f} s")
+    assert v == pytest.approx(v0 - rate * t, rel=0.02)
+    assert spin == pytest.approx(v, rel=0.02), "the ball should roll, not slide"
+    for seconds in (1.3 * v0 / rate, 2.0 * v0 / rate):
+        v, spin = roll(seconds)
+        assert abs(v) < 1e-3 and abs(spin) < 1e-3, f"still moving after {seconds:.2f} s: v {v}, omega r {spin}"
+    world.set_parameters(rolling_friction=0.0)
+    v, spin = roll(t)
+    assert v == pytest.approx(v0, rel=0.005) and spin == pytest.approx(v0, rel=0.005), (v, spin)
 
 
 def test_oblique_impact_sticks_below_the_onset_and_follows_chung_ooi(cpu):

@@ -187,7 +187,8 @@ def test_window_sliders_at_their_extremes_stay_stable(cpu, end):
                                    twist_angle_limit=m.twist_angle_limit * k)
     packing = cases.box_packing((1.0, 1.0, 0.3), scene.spacing)
     world = World(packing, material, scene.solver, kinematic=scene.anchored(packing.positions))
-    world.set_parameters(restitution=pick["restitution"], friction=pick["friction"])
+    world.set_parameters(restitution=pick["restitution"], friction=pick["friction"],
+                         rolling_friction=pick["rolling_friction"])
     sim = Simulation(world, packing=packing)
     radius = pick["ball_radius"]
     ball = Projectile(position=(0.0, 0.5, -(0.15 + radius + 0.05)), velocity=(0.0, 0.0, pick["ball_speed"]),

@@ -74,6 +74,14 @@ class MaterialConfig:
     """Coefficient of restitution of contacts (element-element, ground, projectile), in (0, 1]."""
     friction: float = 0.5
     """Coulomb friction coefficient of contacts, >= 0."""
+    rolling_friction: float = 0.0
+    """Rolling resistance mu_r of contacts, >= 0 (dimensionless): a couple mu_r R F_n against the
+    contact's relative rolling, R = r_i r_j / (r_i + r_j) (the radius against the ground), the
+    constant-moment model (type A) of Ai, Chen, Rotter & Ooi (Powder Technology 206:269, 2011),
+    where mu_r is the tangent of the steepest slope on which it holds a ball from rolling. A
+    ball rolling on level ground then slows at mu_r g / (1 + I / (m r^2)) (5/7 mu_r g for a
+    solid sphere) and stops. It stands for what spheres lack: the corners of real fragments.
+    0 (the default): ideal spheres, which roll on for ever."""
     contact_law: str = "linear"
     """"linear": a spring-dashpot softened to last 10 substeps, whose restitution is exact at
     the solver's step; "hertz": Hertz-Mindlin (no-slip), F_n = 4/3 E* sqrt(R* delta) delta,
@@ -94,6 +102,7 @@ class MaterialConfig:
         _in_range(owner, "bond_damping_ratio", self.bond_damping_ratio, 0.0, 1.0)
         _in_range(owner, "restitution", self.restitution, 0.0, 1.0, lo_open=True)
         _in_range(owner, "friction", self.friction, 0.0, 10.0)
+        _in_range(owner, "rolling_friction", self.rolling_friction, 0.0, 10.0)
 
     @property
     def contact_damping_ratio(self) -> float:

@@ -221,13 +221,13 @@ class ContactLaw:
         return (1.0 - f) * m.contact_zeta_row[k] + f * m.contact_zeta_row[k + 1]
 
     @ti.func
-    def spheres(self, normal, overlap, r_i, r_j, inv_mass_i, inv_mass_j, v_i, v_j, w_i, w_j, slip, dt,
-                rigid: ti.template()):
+    def spheres(self, normal, overlap, r_i, r_j, inv_mass_i, inv_mass_j, inv_inertia_i, inv_inertia_j,
+                v_i, v_j, w_i, w_j, slip, dt, rigid: ti.template()):
         """(force on i, torque on i, stored energy, new slip) of sphere i against sphere j over
         a substep dt; `normal` from i toward j, overlap > 0 when they interpenetrate (a contact
-        about to begin within the substep counts), inv_mass_j = 0 for an immovable body, rigid:
-        j does not deform (the ground, a ball). `slip` is the tangential spring's stretch (j's
-        contact point relative to i's, m)."""
+        about to begin within the substep counts), inv_mass_j = inv_inertia_j = 0 for an
+        immovable body, rigid: j does not deform (the ground, a ball). `slip` is the tangential
+        spring's stretch (j's contact point relative to i's, m)."""
         m = self.model
         m_eff = 1.0 / (inv_mass_i + inv_mass_j)
         arm_i = normal * (r_i - 0.5 * ti.max(overlap, 0.0))
@@ -256,9 +256,27 @@ class ContactLaw:
                 f_tangent *= cap / t_norm
                 new_slip = f_tangent / (k_t * span)  # sliding: the spring carries the Coulomb force
             force = -push * normal + f_tangent
-            torque = arm_i.cross(f_tangent)
+            torque = arm_i.cross(f_tangent) + self.rolling_couple(normal, r_i, r_j, w_i, w_j, push,
+                                                                  inv_inertia_i + inv_inertia_j, dt)
             energy = stored + 0.5 * k_t * new_slip.norm_sqr()
         return force, torque, energy, new_slip
+
+    @ti.func
+    def rolling_couple(self, normal, r_i, r_j, w_i, w_j, push, inv_inertia_sum, dt):
+        """Rolling resistance on i (j gets its opposite): mu_r R F_n against the relative rolling
+        (w_i - w_j across the normal; spin about the normal is not rolling), R = r_i r_j / (r_i +
+        r_j). Capped at what stops the relative rolling within the substep, so that a ball
+        coming to rest does not rock back and forth (the moment limiter of the type A model)."""
+        roll = w_i - w_j
+        roll -= roll.dot(normal) * normal
+        rate = roll.norm()
+        couple = vec3(0.0)
+        if rate > 0.0:
+            moment = self.model.rolling_friction[None] * (r_i * r_j / (r_i + r_j)) * push
+            if inv_inertia_sum > 0.0:
+                moment = ti.min(moment, rate / (inv_inertia_sum * dt))
+            couple = -moment / rate * roll
+        return couple
 
     @ti.func
     def linear_normal(self, overlap, rate, r_i, r_j, m_eff, dt):
@@ -311,14 +329,14 @@ class ContactLaw:
         return push, span, k_t, eta_t, stored
 
     @ti.func
-    def ground(self, x, v, w, radius, inv_mass, slip, dt):
+    def ground(self, x, v, w, radius, inv_mass, inv_inertia, slip, dt):
         """The same against the ground plane y = 0 (nothing when the scene has none)."""
         force, torque, energy, new_slip = vec3(0.0), vec3(0.0), 0.0, vec3(0.0)
         if ti.static(self.model.solver.ground):
             overlap = radius - x[1]
             if may_touch(overlap, -v[1], dt):
                 force, torque, energy, new_slip = self.spheres(
-                    ti.math.vec3(0.0, -1.0, 0.0), overlap, radius, GROUND_RADIUS, inv_mass, 0.0, v,
-                    ti.math.vec3(0.0), w, ti.math.vec3(0.0), slip, dt, True)
+                    ti.math.vec3(0.0, -1.0, 0.0), overlap, radius, GROUND_RADIUS, inv_mass, 0.0, inv_inertia,
+                    0.0, v, ti.math.vec3(0.0), w, ti.math.vec3(0.0), slip, dt, True)
         return force, torque, energy, new_slip
 

@@ -146,7 +146,7 @@ class Integrator(CrushStages):
         if overlap > -self.projectile_margin(p, dt) and dist > 1e-9:
             force, torque, energy, slip = self.contacts.spheres(
                 delta / dist, overlap, m.radius[i], s.proj_radius[p], 1.0 / m.mass[i], 1.0 / s.proj_mass[p],
-                s.v[i], s.proj_v[p], s.w[i], vec3(0.0), s.proj_slip[i, p], dt, True)
+                m.inv_inertia[i], 0.0, s.v[i], s.proj_v[p], s.w[i], vec3(0.0), s.proj_slip[i, p], dt, True)
         return force, torque, energy, slip
 
     @ti.func
@@ -329,8 +329,9 @@ class Integrator(CrushStages):
                     if contactlib.may_touch(overlap, (s.v[i] - s.v[j]).dot(normal), dt):
                         if not self.bonded_intact(i, j):
                             f, tq, e, slip = self.contacts.spheres(
-                                normal, overlap, ri, m.radius[j], 1.0 / m.mass[i], 1.0 / m.mass[j], s.v[i],
-                                s.v[j], s.w[i], s.w[j], self.stored_slip(i, j, read, old_count), dt, False)
+                                normal, overlap, ri, m.radius[j], 1.0 / m.mass[i], 1.0 / m.mass[j], m.inv_inertia[i],
+                                m.inv_inertia[j], s.v[i], s.v[j], s.w[i], s.w[j],
+                                self.stored_slip(i, j, read, old_count), dt, False)
                             force += f
                             torque += tq
                             energy += 0.5 * e
@@ -339,7 +340,8 @@ class Integrator(CrushStages):
                                 s.contact_slip[i, count, write] = slip
                                 count += 1
             s.contact_count[i, write] = count
-            f, tq, e, slip = self.contacts.ground(xi, s.v[i], s.w[i], ri, 1.0 / m.mass[i], s.ground_slip[i], dt)
+            f, tq, e, slip = self.contacts.ground(xi, s.v[i], s.w[i], ri, 1.0 / m.mass[i], m.inv_inertia[i],
+                                                  s.ground_slip[i], dt)
             s.ground_slip[i] = slip
             force += f
             torque += tq
@@ -375,7 +377,7 @@ class Integrator(CrushStages):
                 reach = s.proj_radius[p] + self.model.max_radius + 0.5 * g.skin + self.projectile_margin(p, dt)
                 force = g.walk(s.proj_x[p], reach, self._pushed_by, p, force)
                 f, _, _, slip = self.contacts.ground(s.proj_x[p], s.proj_v[p], vec3(0.0), s.proj_radius[p],
-                                                     1.0 / s.proj_mass[p], s.proj_ground_slip[p], dt)
+                                                     1.0 / s.proj_mass[p], 0.0, s.proj_ground_slip[p], dt)
                 s.proj_ground_slip[p] = slip
                 force += f
             s.proj_force[p] = force

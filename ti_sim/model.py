@@ -94,6 +94,7 @@ class Model:
         self.contact_omega_sqr = ti.field(f32, ())  # contacts are softened to omega <= this^0.5
         self.hertz_beta = ti.field(f32, ())  # the Hertz law's damping for this restitution
         self.friction = ti.field(f32, ())
+        self.rolling_friction = ti.field(f32, ())
         self.global_damping = ti.field(f32, ())
         self.sleep_speed = ti.field(f32, ())
         self.friction_slope = ti.field(f32, ())  # tan(phi) of the bonds' Mohr-Coulomb envelope
@@ -101,7 +102,7 @@ class Model:
         damping = "hertz_beta" if self.material.contact_law == "hertz" else "contact_zeta_row"
         self.parameters = HostValues(self, (
             "gravity", "youngs_modulus", "restitution", damping, "contact_omega_sqr", "friction",
-            "global_damping", "sleep_speed", "friction_slope", "breakable"))
+            "rolling_friction", "global_damping", "sleep_speed", "friction_slope", "breakable"))
         """The run-time parameters' host values (one upload for a change of any)."""
 
     def _upload(self, packing, mass, inertia, kin, consts):
@@ -182,7 +183,7 @@ class Model:
         self.set_parameters()
 
     def set_parameters(self, gravity=None, youngs_modulus=None, restitution=None, friction=None,
-                       global_damping=None):
+                       global_damping=None, rolling_friction=None):
         """Run-time knobs; each left None returns to its config value. Contact stiffness
         follows E; bonds keep their own. A new E or restitution changes the contacts' terms of
         the stable step bound, so dt_limit and dt_max are computed again for them (a fixed
@@ -202,6 +203,7 @@ class Model:
         self.parameters.set(contact_omega_sqr=(contacts.H_MAX / self.dt_max) ** 2,
                             gravity=gravity if gravity is not None else s.gravity, youngs_modulus=e_young,
                             restitution=e, friction=friction if friction is not None else m.friction,
+                            rolling_friction=rolling_friction if rolling_friction is not None else m.rolling_friction,
                             global_damping=self.damping_rate, sleep_speed=s.sleep_speed,
                             friction_slope=bondlib.friction_slope(m.compressive_strength_ratio), breakable=1,
                             **self._contact_damping)

@@ -123,8 +123,8 @@ class World:
 
     # ------------------------------------------------------------------ host API
     def set_parameters(self, **knobs):
-        """Run-time knobs (gravity, youngs_modulus, restitution, friction, global_damping):
-        see Model.set_parameters."""
+        """Run-time knobs (gravity, youngs_modulus, restitution, friction, rolling_friction,
+        global_damping): see Model.set_parameters."""
         self.model.set_parameters(**knobs)
 
     def set_material(self, material: MaterialConfig):
