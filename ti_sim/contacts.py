@@ -273,8 +273,8 @@ class ContactLaw:
         couple = vec3(0.0)
         if rate > 0.0:
             moment = self.model.rolling_friction[None] * (r_i * r_j / (r_i + r_j)) * push
-            if inv_inertia_sum > 0.0:
-                moment = ti.min(moment, rate / (inv_inertia_sum * dt))
+            # (no cap against two bodies that do not turn: their rolling never reverses)
+            moment = ti.min(moment, rate / ti.max(inv_inertia_sum * dt, 1e-30))
             couple = -moment / rate * roll
         return couple
 
