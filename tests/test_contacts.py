@@ -9,7 +9,9 @@ tan(theta) and omega R = 2.5 mu (1 + e) v_n; below it the contact point stops sl
 v_t' = 5/7 v_t (a compliant contact's slip rebounds a little: see the rolling-branch test). Chung & Ooi (Granular Matter 13:643, 2011), Test 4 (alumina, e = 0.98, mu =
 0.092): v_t'/v_t rises from about 0.6 at small angles to 1 at grazing incidence, and the
 spin peaks at the transition. Rolling resistance (type A, Ai, Chen, Rotter & Ooi, Powder
-Technology 206:269, 2011): a ball rolling on level ground slows at mu_r g / (1 + I / (m r^2)).
+Technology 206:269, 2011): a ball rolling on level ground slows at mu_r g / (1 + I / (m r^2));
+spinning about the vertical, at (2/3) mu mu_r r m g / I (Coulomb friction over a patch of radius
+mu_r r).
 """
 import math
 
@@ -111,23 +113,29 @@ def test_oblique_impact_slides_as_the_rigid_body_solution(cpu, friction, restitu
         assert normal == pytest.approx(restitution, rel=0.03)
 
 
-def test_rolling_resistance_slows_a_rolling_ball_at_the_closed_form_rate_and_stops_it(cpu):
+def test_rolling_resistance_slows_rolling_and_spin_at_the_closed_form_rates_and_stops_them(cpu):
     """A ball rolling without slip on level ground under the couple mu_r R F_n (R = r against the
     ground, F_n = m g): m a = F_t and I alpha = -(F_t + mu_r m g) r give a = -mu_r g / (1 + I /
     (m r^2)), 5/7 mu_r g for a solid sphere, until it stops at v0 / |a|; then it stays put (the
-    couple never turns the roll back). At mu_r = 0 it rolls on at v0. At the default step."""
-    v0, mu_r = 0.5, 0.1
+    couple never turns the roll back). A ball spinning in place about the vertical slows at
+    (2/3) mu mu_r r m g / I. At mu_r = 0 both go on at their start. At the default step."""
+    v0, mu_r, mu = 0.5, 0.1, 0.5
     world = World(spheres([[0.0, RADIUS, 0.0]], RADIUS),
-                  MaterialConfig(friction=0.5, restitution=0.5, rolling_friction=mu_r), SolverConfig())
+                  MaterialConfig(friction=mu, restitution=0.5, rolling_friction=mu_r), SolverConfig())
     mass, inertia = world.model.host["mass"][0], world.model.host["inertia"][0]
     rate = mu_r * 9.81 / (1.0 + inertia / (mass * RADIUS ** 2))
+    spin_rate = 2.0 / 3.0 * mu * mu_r * RADIUS * mass * 9.81 / inertia  # rad/s^2
 
-    def roll(seconds):
+    def run(seconds, v, w):
         world.reset()
-        world.set_state(v=np.array([[v0, 0.0, 0.0]], np.float32), w=np.array([[0.0, 0.0, -v0 / RADIUS]], np.float32))
+        world.set_state(v=np.array([v], np.float32), w=np.array([w], np.float32))
         world.advance(seconds)
         st = world.read_state()
-        return float(st["v"][0, 0]), float(-st["w"][0, 2] * RADIUS)
+        return st["v"][0], st["w"][0]
+
+    def roll(seconds):
+        v, w = run(seconds, [v0, 0.0, 0.0], [0.0, 0.0, -v0 / RADIUS])
+        return float(v[0]), float(-w[2] * RADIUS)
 
     t = 0.4
     v, spin = roll(t)
@@ -137,9 +145,17 @@ def test_rolling_resistance_slows_a_rolling_ball_at_the_closed_form_rate_and_sto
     for seconds in (1.3 * v0 / rate, 2.0 * v0 / rate):
         v, spin = roll(seconds)
         assert abs(v) < 1e-3 and abs(spin) < 1e-3, f"still moving after {seconds:.2f} s: v {v}, omega r {spin}"
+    w0 = v0 / RADIUS
+    _, w = run(t, [0.0, 0.0, 0.0], [0.0, w0, 0.0])
+    print(f"spin after {t} s: {w[1]:.3f} rad/s (closed form {w0 - spin_rate * t:.3f}); stops at {w0 / spin_rate:.3f} s")
+    assert float(w[1]) == pytest.approx(w0 - spin_rate * t, rel=0.02)
+    _, w = run(1.3 * w0 / spin_rate, [0.0, 0.0, 0.0], [0.0, w0, 0.0])
+    assert np.abs(w).max() * RADIUS < 1e-3, f"still spinning: {w} rad/s"
     world.set_parameters(rolling_friction=0.0)
     v, spin = roll(t)
     assert v == pytest.approx(v0, rel=0.005) and spin == pytest.approx(v0, rel=0.005), (v, spin)
+    _, w = run(t, [0.0, 0.0, 0.0], [0.0, w0, 0.0])
+    assert float(w[1]) == pytest.approx(w0, rel=0.005)
 
 
 def test_oblique_impact_sticks_below_the_onset_and_follows_chung_ooi(cpu):

@@ -80,8 +80,10 @@ class MaterialConfig:
     constant-moment model (type A) of Ai, Chen, Rotter & Ooi (Powder Technology 206:269, 2011),
     where mu_r is the tangent of the steepest slope on which it holds a ball from rolling. A
     ball rolling on level ground then slows at mu_r g / (1 + I / (m r^2)) (5/7 mu_r g for a
-    solid sphere) and stops. It stands for what spheres lack: the corners of real fragments.
-    0 (the default): ideal spheres, which roll on for ever."""
+    solid sphere) and stops. Spin about the contact normal meets (2/3) mu mu_r R F_n, the
+    Coulomb torque of a contact patch of radius mu_r R. Both stand for what spheres lack, the
+    corners and faces of real fragments. 0 (the default): ideal spheres, which roll and spin
+    on for ever."""
     contact_law: str = "linear"
     """"linear": a spring-dashpot softened to last 10 substeps, whose restitution is exact at
     the solver's step; "hertz": Hertz-Mindlin (no-slip), F_n = 4/3 E* sqrt(R* delta) delta,

@@ -263,19 +263,27 @@ class ContactLaw:
 
     @ti.func
     def rolling_couple(self, normal, r_i, r_j, w_i, w_j, push, inv_inertia_sum, dt):
-        """Rolling resistance on i (j gets its opposite): mu_r R F_n against the relative rolling
-        (w_i - w_j across the normal; spin about the normal is not rolling), R = r_i r_j / (r_i +
-        r_j). Capped at what stops the relative rolling within the substep, so that a ball
-        coming to rest does not rock back and forth (the moment limiter of the type A model)."""
-        roll = w_i - w_j
-        roll -= roll.dot(normal) * normal
-        rate = roll.norm()
+        """Rolling and twisting resistance on i (j gets its opposite), from the relative rotation
+        w_i - w_j: across the normal a couple mu_r R F_n against the rolling (R = r_i r_j /
+        (r_i + r_j)); about the normal (2/3) mu mu_r R F_n against the spin, the Coulomb torque
+        of a contact patch of radius mu_r R under uniform pressure (the rolling couple's
+        lever). Each is capped at what stops its part of the rotation within the substep, so
+        that a ball coming to rest does not rock back and forth (type A's moment limiter)."""
+        m = self.model
+        relative = w_i - w_j
+        spin = relative.dot(normal) * normal
+        lever = m.rolling_friction[None] * (r_i * r_j / (r_i + r_j)) * push
+        stop = 1.0 / ti.max(inv_inertia_sum * dt, 1e-30)  # no cap against bodies that do not turn
+        return self._resist(relative - spin, lever, stop) + \
+            self._resist(spin, 2.0 / 3.0 * m.friction[None] * lever, stop)
+
+    @ti.func
+    def _resist(self, rotation, moment, stop):
+        """A couple of at most `moment` against `rotation`, no more than stop |rotation|."""
+        rate = rotation.norm()
         couple = vec3(0.0)
         if rate > 0.0:
-            moment = self.model.rolling_friction[None] * (r_i * r_j / (r_i + r_j)) * push
-            # (no cap against two bodies that do not turn: their rolling never reverses)
-            moment = ti.min(moment, rate / ti.max(inv_inertia_sum * dt, 1e-30))
-            couple = -moment / rate * roll
+            couple = -ti.min(moment, rate * stop) / rate * rotation
         return couple
 
     @ti.func
