@@ -29,6 +29,9 @@ body's 5/7 (the compliance Maw, Barber & Fawcett 1976 and Chung & Ooi 2011 descr
 
 `material.contact_law = "hertz"` replaces the normal law by Hertz-Mindlin (hertz_normal), at
 the material's own stiffness; the tangential spring then takes Mindlin's stiffness.
+
+Rolling and twisting resistance (`material.rolling_friction`, 0 by default): couples against
+the relative rotation of the two bodies (ContactLaw.rolling_couple).
 """
 import functools
 import math
