@@ -12,13 +12,6 @@ from ti_render.config import Lighting
 from ti_sim.config import (ControlConfig, CrushConfig, DustConfig, MaterialConfig, Projectile,
                            SolverConfig)
 
-FRAGMENT_ROLLING_FRICTION = 0.35
-"""material.rolling_friction of the scenes' objects: how well a Voronoi cell of the jittered
-packing rests on a slope by its faces, the tangent of the tilt at which it tips over (the
-distance from the foot of its centroid to the nearest edge of the face it stands on, over its
-height above that face), the median over 400 cells' faces weighted by face area: 0.36 on
-`wall`, 0.40 on `pillar` (quartiles 0.15-0.71). Ai et al. (2011) define mu_r as that tangent."""
-
 
 @dataclass(frozen=True)
 class Scene:
