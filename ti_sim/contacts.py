@@ -30,8 +30,8 @@ body's 5/7 (the compliance Maw, Barber & Fawcett 1976 and Chung & Ooi 2011 descr
 `material.contact_law = "hertz"` replaces the normal law by Hertz-Mindlin (hertz_normal), at
 the material's own stiffness; the tangential spring then takes Mindlin's stiffness.
 
-Rolling and twisting resistance (`material.rolling_friction`, 0 by default): couples against
-the relative rotation of the two bodies (ContactLaw.rolling_couple).
+Rolling and twisting resistance (`material.rolling_friction`, 0 by default): an elastic-plastic
+spring on the relative rotation of the two bodies (ContactLaw.rolling_spring).
 """
 import functools
 import math
@@ -225,12 +225,13 @@ class ContactLaw:
 
     @ti.func
     def spheres(self, normal, overlap, r_i, r_j, inv_mass_i, inv_mass_j, inv_inertia_i, inv_inertia_j,
-                v_i, v_j, w_i, w_j, slip, dt, rigid: ti.template()):
-        """(force on i, torque on i, stored energy, new slip) of sphere i against sphere j over
-        a substep dt; `normal` from i toward j, overlap > 0 when they interpenetrate (a contact
-        about to begin within the substep counts), inv_mass_j = inv_inertia_j = 0 for an
-        immovable body, rigid: j does not deform (the ground, a ball). `slip` is the tangential
-        spring's stretch (j's contact point relative to i's, m)."""
+                v_i, v_j, w_i, w_j, slip, turn, dt, rigid: ti.template()):
+        """(force on i, torque on i, stored energy, new slip, new turn) of sphere i against
+        sphere j over a substep dt; `normal` from i toward j, overlap > 0 when they
+        interpenetrate (a contact about to begin within the substep counts), inv_mass_j =
+        inv_inertia_j = 0 for an immovable body, rigid: j does not deform (the ground, a ball).
+        `slip` is the tangential spring's stretch (j's contact point relative to i's, m), `turn`
+        the rolling spring's moment on i (N m)."""
         m = self.model
         m_eff = 1.0 / (inv_mass_i + inv_mass_j)
         arm_i = normal * (r_i - 0.5 * ti.max(overlap, 0.0))
@@ -242,7 +243,7 @@ class ContactLaw:
             push, span, k_t, eta_t, stored = self.hertz_normal(overlap, -v_normal, r_i, r_j, m_eff, rigid)
         else:
             push, span, k_t, eta_t, stored = self.linear_normal(overlap, -v_normal, r_i, r_j, m_eff, dt)
-        force, torque, energy, new_slip = vec3(0.0), vec3(0.0), 0.0, vec3(0.0)
+        force, torque, energy, new_slip, new_turn = vec3(0.0), vec3(0.0), 0.0, vec3(0.0), vec3(0.0)
         if span > 0.0:
             v_tangent = relative - v_normal * normal
             # the stored stretch, turned into the current tangent plane at its length
@@ -259,35 +260,50 @@ class ContactLaw:
                 f_tangent *= cap / t_norm
                 new_slip = f_tangent / (k_t * span)  # sliding: the spring carries the Coulomb force
             force = -push * normal + f_tangent
-            torque = arm_i.cross(f_tangent) + self.rolling_couple(normal, r_i, r_j, w_i, w_j, push,
-                                                                  inv_inertia_i + inv_inertia_j, dt)
-            energy = stored + 0.5 * k_t * new_slip.norm_sqr()
-        return force, torque, energy, new_slip
+            couple, new_turn, turn_energy = self.rolling_spring(
+                normal, r_i, r_j, w_i - w_j, push, span, k_t, inv_inertia_i + inv_inertia_j, turn, dt)
+            torque = arm_i.cross(f_tangent) + couple
+            energy = stored + 0.5 * k_t * new_slip.norm_sqr() + turn_energy
+        return force, torque, energy, new_slip, new_turn
 
     @ti.func
-    def rolling_couple(self, normal, r_i, r_j, w_i, w_j, push, inv_inertia_sum, dt):
-        """Rolling and twisting resistance on i (j gets its opposite), from the relative rotation
-        w_i - w_j: across the normal a couple mu_r R F_n against the rolling (R = r_i r_j /
-        (r_i + r_j)); about the normal (2/3) mu mu_r R F_n against the spin, the Coulomb torque
-        of a contact patch of radius mu_r R under uniform pressure (the rolling couple's
-        lever). Each is capped at what stops its part of the rotation within the substep, so
-        that a ball coming to rest does not rock back and forth (type A's moment limiter)."""
+    def rolling_spring(self, normal, r_i, r_j, relative, push, span, k_t, inv_inertia_sum, turn, dt):
+        """Rolling and twisting resistance on i (j gets its opposite): (couple, new turn, its
+        energy). An elastic-plastic spring on the relative rotation `relative` = w_i - w_j (type
+        C of Ai, Chen, Rotter & Ooi 2011), of stiffness k_r = k_t R^2 (the tangential spring at
+        the lever R = r_i r_j / (r_i + r_j)) and critically damped, like the tangential one;
+        its moment `turn` is kept in the state and split anew into its parts across and along
+        the current normal. Across
+        the normal it yields at mu_r R F_n; about the normal at (2/3) mu mu_r R F_n, the Coulomb
+        torque of a contact patch of radius mu_r R (the rolling couple's lever)."""
         m = self.model
-        relative = w_i - w_j
-        spin = relative.dot(normal) * normal
-        lever = m.rolling_friction[None] * (r_i * r_j / (r_i + r_j)) * push
-        stop = 1.0 / ti.max(inv_inertia_sum * dt, 1e-30)  # no cap against bodies that do not turn
-        return self._resist(relative - spin, lever, stop) + \
-            self._resist(spin, 2.0 / 3.0 * m.friction[None] * lever, stop)
+        r = r_i * r_j / (r_i + r_j)
+        k_r = k_t * r * r
+        eta_r = 2.0 * ti.sqrt(k_r / ti.max(inv_inertia_sum, 1e-30))
+        lever = m.rolling_friction[None] * r * push
+        spin_rate = relative.dot(normal) * normal
+        roll, roll_turn = self._yield(turn - turn.dot(normal) * normal, relative - spin_rate, k_r, eta_r,
+                                      lever, span, dt)
+        spin, spin_turn = self._yield(turn.dot(normal) * normal, spin_rate, k_r, eta_r,
+                                      2.0 / 3.0 * m.friction[None] * lever, span, dt)
+        new_turn = roll_turn + spin_turn
+        energy = 0.0
+        if k_r > 0.0:
+            energy = 0.5 * new_turn.norm_sqr() / k_r
+        return roll + spin, new_turn, energy
 
     @ti.func
-    def _resist(self, rotation, moment, stop):
-        """A couple of at most `moment` against `rotation`, no more than stop |rotation|."""
-        rate = rotation.norm()
-        couple = vec3(0.0)
-        if rate > 0.0:
-            couple = -ti.min(moment, rate * stop) / rate * rotation
-        return couple
+    def _yield(self, moment, rate, k_r, eta_r, limit, span, dt):
+        """One part of the rolling spring: its moment after the substep's rotation, damped, as
+        the mean couple over the substep (x span, like the tangential force), capped at `limit`
+        (the spring then carries it); (couple, new moment)."""
+        moment -= k_r * rate * (span * dt)
+        couple = (moment - eta_r * rate) * span
+        size = couple.norm()
+        if size > limit:
+            couple *= limit / size
+            moment = couple / ti.max(span, 1e-30)
+        return couple, moment
 
     @ti.func
     def linear_normal(self, overlap, rate, r_i, r_j, m_eff, dt):
@@ -340,14 +356,14 @@ class ContactLaw:
         return push, span, k_t, eta_t, stored
 
     @ti.func
-    def ground(self, x, v, w, radius, inv_mass, inv_inertia, slip, dt):
+    def ground(self, x, v, w, radius, inv_mass, inv_inertia, slip, turn, dt):
         """The same against the ground plane y = 0 (nothing when the scene has none)."""
-        force, torque, energy, new_slip = vec3(0.0), vec3(0.0), 0.0, vec3(0.0)
+        force, torque, energy, new_slip, new_turn = vec3(0.0), vec3(0.0), 0.0, vec3(0.0), vec3(0.0)
         if ti.static(self.model.solver.ground):
             overlap = radius - x[1]
             if may_touch(overlap, -v[1], dt):
-                force, torque, energy, new_slip = self.spheres(
+                force, torque, energy, new_slip, new_turn = self.spheres(
                     ti.math.vec3(0.0, -1.0, 0.0), overlap, radius, GROUND_RADIUS, inv_mass, 0.0, inv_inertia,
-                    0.0, v, ti.math.vec3(0.0), w, ti.math.vec3(0.0), slip, dt, True)
-        return force, torque, energy, new_slip
+                    0.0, v, ti.math.vec3(0.0), w, ti.math.vec3(0.0), slip, turn, dt, True)
+        return force, torque, energy, new_slip, new_turn
 

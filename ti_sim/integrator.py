@@ -137,27 +137,29 @@ class Integrator(CrushStages):
     @ti.func
     def element_projectile_contact(self, i, p, dt):
         """Contact of element i with projectile p over the substep: (force on i, torque on
-        i, energy, new slip)."""
+        i, energy, new slip, new turn)."""
         m, s = self.model, self.state
-        force, torque, energy, slip = vec3(0.0), vec3(0.0), 0.0, vec3(0.0)
+        force, torque, energy, slip, turn = vec3(0.0), vec3(0.0), 0.0, vec3(0.0), vec3(0.0)
         delta = s.proj_x[p] - self.position(i)
         dist = delta.norm()
         overlap = m.radius[i] + s.proj_radius[p] - dist
         if overlap > -self.projectile_margin(p, dt) and dist > 1e-9:
-            force, torque, energy, slip = self.contacts.spheres(
+            force, torque, energy, slip, turn = self.contacts.spheres(
                 delta / dist, overlap, m.radius[i], s.proj_radius[p], 1.0 / m.mass[i], 1.0 / s.proj_mass[p],
-                m.inv_inertia[i], 0.0, s.v[i], s.proj_v[p], s.w[i], vec3(0.0), s.proj_slip[i, p], dt, True)
-        return force, torque, energy, slip
+                m.inv_inertia[i], 0.0, s.v[i], s.proj_v[p], s.w[i], vec3(0.0), s.proj_slip[i, p],
+                s.proj_turn[i, p], dt, True)
+        return force, torque, energy, slip, turn
 
     @ti.func
-    def stored_slip(self, i, j, half, count):
-        """The tangential stretch element i's contact with j had last substep (0 if none)."""
+    def stored_springs(self, i, j, half, count):
+        """The tangential stretch and the rolling moment element i's contact with j had last
+        substep (0 if none)."""
         s = self.state
-        slip = vec3(0.0)
+        slip, turn = vec3(0.0), vec3(0.0)
         for k in range(count):
             if s.contact_partner[i, k, half] == j:
-                slip = s.contact_slip[i, k, half]
-        return slip
+                slip, turn = s.contact_slip[i, k, half], s.contact_turn[i, k, half]
+        return slip, turn
 
     # ------------------------------------------------------------------ the stages
     @ti.func
@@ -303,6 +305,7 @@ class Integrator(CrushStages):
                 for k in range(s.contact_count[i, read]):
                     s.contact_partner[i, k, write] = s.contact_partner[i, k, read]
                     s.contact_slip[i, k, write] = s.contact_slip[i, k, read]
+                    s.contact_turn[i, k, write] = s.contact_turn[i, k, read]
                 s.contact_count[i, write] = s.contact_count[i, read]
                 continue
             xi, ri = self.position(i), m.radius[i]
@@ -328,33 +331,36 @@ class Integrator(CrushStages):
                     normal = delta / dist
                     if contactlib.may_touch(overlap, (s.v[i] - s.v[j]).dot(normal), dt):
                         if not self.bonded_intact(i, j):
-                            f, tq, e, slip = self.contacts.spheres(
+                            old_slip, old_turn = self.stored_springs(i, j, read, old_count)
+                            f, tq, e, slip, turn = self.contacts.spheres(
                                 normal, overlap, ri, m.radius[j], 1.0 / m.mass[i], 1.0 / m.mass[j], m.inv_inertia[i],
-                                m.inv_inertia[j], s.v[i], s.v[j], s.w[i], s.w[j],
-                                self.stored_slip(i, j, read, old_count), dt, False)
+                                m.inv_inertia[j], s.v[i], s.v[j], s.w[i], s.w[j], old_slip, old_turn, dt, False)
                             force += f
                             torque += tq
                             energy += 0.5 * e
-                            if slip.norm_sqr() > 0.0 and count < s.contact_capacity:
+                            if slip.norm_sqr() + turn.norm_sqr() > 0.0 and count < s.contact_capacity:
                                 s.contact_partner[i, count, write] = j
                                 s.contact_slip[i, count, write] = slip
+                                s.contact_turn[i, count, write] = turn
                                 count += 1
             s.contact_count[i, write] = count
-            f, tq, e, slip = self.contacts.ground(xi, s.v[i], s.w[i], ri, 1.0 / m.mass[i], m.inv_inertia[i],
-                                                  s.ground_slip[i], dt)
+            f, tq, e, slip, turn = self.contacts.ground(xi, s.v[i], s.w[i], ri, 1.0 / m.mass[i], m.inv_inertia[i],
+                                                        s.ground_slip[i], s.ground_turn[i], dt)
             s.ground_slip[i] = slip
+            s.ground_turn[i] = turn
             force += f
             torque += tq
             energy += e
             for p in range(s.proj_in_use[None]):
                 if s.proj_active[p]:
-                    f, tq, e, slip = vec3(0.0), vec3(0.0), 0.0, vec3(0.0)
+                    f, tq, e, slip, turn = vec3(0.0), vec3(0.0), 0.0, vec3(0.0), vec3(0.0)
                     if s.alive[i] and g.in_grid[i]:
-                        f, tq, e, slip = self.element_projectile_contact(i, p, dt)
+                        f, tq, e, slip, turn = self.element_projectile_contact(i, p, dt)
                     force += f
                     torque += tq
                     energy += e
                     s.proj_slip[i, p] = slip
+                    s.proj_turn[i, p] = turn
                     s.proj_pair_force[i, p] = f
             s.force[i] = force
             s.torque[i] = torque
@@ -376,8 +382,9 @@ class Integrator(CrushStages):
                 # elements sit within skin / 2 of where they were binned
                 reach = s.proj_radius[p] + self.model.max_radius + 0.5 * g.skin + self.projectile_margin(p, dt)
                 force = g.walk(s.proj_x[p], reach, self._pushed_by, p, force)
-                f, _, _, slip = self.contacts.ground(s.proj_x[p], s.proj_v[p], vec3(0.0), s.proj_radius[p],
-                                                     1.0 / s.proj_mass[p], 0.0, s.proj_ground_slip[p], dt)
+                f, _, _, slip, _ = self.contacts.ground(s.proj_x[p], s.proj_v[p], vec3(0.0), s.proj_radius[p],
+                                                        1.0 / s.proj_mass[p], 0.0, s.proj_ground_slip[p],
+                                                        vec3(0.0), dt)
                 s.proj_ground_slip[p] = slip
                 force += f
             s.proj_force[p] = force

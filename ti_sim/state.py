@@ -19,8 +19,9 @@ Fields (N elements, B bonds, P projectile slots; float32 unless said, SI units):
 | proj_radius, proj_mass, proj_active | (P,) | m, kg, i32 (inactive slots have radius 0) |
 | proj_in_use | () i32 | slots 0..proj_in_use-1 have held a projectile since the reset: the projectile loops stop there |
 | contact_partner, contact_slip, contact_count | (N, C, 2) i32, (N, C, 2, 3), (N, 2) i32 | each element's touching neighbours and the tangential spring's stretch toward each (m, j's contact point from i's), double-buffered: a substep reads half `contact_parity` and writes the other |
-| ground_slip | (N, 3) | the same against the ground |
-| proj_slip, proj_pair_force | (N, P, 3) | against each projectile; the force of that contact on the element this substep, N |
+| contact_turn | (N, C, 2, 3) | the rolling spring's moment on the element in each of those contacts, N m (rolling_friction > 0) |
+| ground_slip, ground_turn | (N, 3) | the same against the ground |
+| proj_slip, proj_turn, proj_pair_force | (N, P, 3) | against each projectile; the force of that contact on the element this substep, N |
 | proj_ground_slip | (P, 3) | a projectile against the ground |
 | broken_count | (6,) i32 | breaks by mode |
 | log_* | (capacity,) | the break log: bond, mode, time s, position m; log_count breaks so far |
@@ -82,10 +83,13 @@ class State:
         self.contact_capacity = c
         self.contact_partner = ti.field(i32, (n, c, 2))
         self.contact_slip = ti.Vector.field(3, f32, (n, c, 2))
+        self.contact_turn = ti.Vector.field(3, f32, (n, c, 2))
         self.contact_count = ti.field(i32, (n, 2))
         self.contact_parity = ti.field(i32, ())
         self.ground_slip = ti.Vector.field(3, f32, n)
+        self.ground_turn = ti.Vector.field(3, f32, n)
         self.proj_slip = ti.Vector.field(3, f32, (n, p))
+        self.proj_turn = ti.Vector.field(3, f32, (n, p))
         self.proj_pair_force = ti.Vector.field(3, f32, (n, p))
         self.proj_ground_slip = ti.Vector.field(3, f32, p)
         self.broken_count = ti.field(i32, len(bondlib.MODES) + 1)
@@ -134,10 +138,12 @@ class State:
             self.kinetic[i] = 0.0
             self.contact_energy[i] = 0.0
             self.ground_slip[i] = ti.math.vec3(0.0)
+            self.ground_turn[i] = ti.math.vec3(0.0)
             for h in ti.static(range(2)):
                 self.contact_count[i, h] = 0
             for p in range(self.n_projectiles):
                 self.proj_slip[i, p] = ti.math.vec3(0.0)
+                self.proj_turn[i, p] = ti.math.vec3(0.0)
                 self.proj_pair_force[i, p] = ti.math.vec3(0.0)
             self.gravity_energy[i] = 0.0
         for k in self.broken_count:
@@ -162,4 +168,5 @@ class State:
         self.proj_ground_slip[slot] = ti.math.vec3(0.0)
         for i in self.u:  # a reused slot starts with no contacts
             self.proj_slip[i, slot] = ti.math.vec3(0.0)
+            self.proj_turn[i, slot] = ti.math.vec3(0.0)
             self.proj_pair_force[i, slot] = ti.math.vec3(0.0)

@@ -18,8 +18,9 @@ import numpy as np
 
 DEFAULT_BUDGET_MB = 2048
 """Memory the window's timeline may hold (the wall: 8.4 MB a frame, 243 frames, 8 s at 30 fps)."""
-CACHE_VERSION = 2
-"""2: the state holds proj_in_use (the projectile loops' bound)."""
+CACHE_VERSION = 3
+"""2: the state holds proj_in_use (the projectile loops' bound); 3: the contacts' rolling springs
+(contact_turn, ground_turn, proj_turn)."""
 SCALAR = "#"
 
 
