@@ -75,15 +75,15 @@ class MaterialConfig:
     friction: float = 0.5
     """Coulomb friction coefficient of contacts, >= 0."""
     rolling_friction: float = 0.0
-    """Rolling resistance mu_r of contacts, >= 0 (dimensionless): a couple mu_r R F_n against the
-    contact's relative rolling, R = r_i r_j / (r_i + r_j) (the radius against the ground), the
-    constant-moment model (type A) of Ai, Chen, Rotter & Ooi (Powder Technology 206:269, 2011),
-    where mu_r is the tangent of the steepest slope on which it holds a ball from rolling. A
-    ball rolling on level ground then slows at mu_r g / (1 + I / (m r^2)) (5/7 mu_r g for a
-    solid sphere) and stops. Spin about the contact normal meets (2/3) mu mu_r R F_n, the
-    Coulomb torque of a contact patch of radius mu_r R. Both stand for what spheres lack, the
-    corners and faces of real fragments. 0 (the default): ideal spheres, which roll and spin
-    on for ever."""
+    """Rolling resistance mu_r of contacts, >= 0 (dimensionless): an elastic-plastic spring on the
+    contacts' relative rotation that yields at a couple mu_r R F_n against rolling, R = r_i r_j
+    / (r_i + r_j) (the radius against the ground), the model of type C in Ai, Chen, Rotter & Ooi
+    (Powder Technology 206:269, 2011), where mu_r is the tangent of the steepest slope on which
+    it holds a ball from rolling. A ball rolling on level ground then slows at mu_r g / (1 + I
+    / (m r^2)) (5/7 mu_r g for a solid sphere) and stops. Spin about the contact normal yields
+    at (2/3) mu mu_r R F_n, the Coulomb torque of a contact patch of radius mu_r R. Both stand
+    for what spheres lack, the corners and faces of real fragments. 0 (the default): ideal
+    spheres, which roll and spin on for ever."""
     contact_law: str = "linear"
     """"linear": a spring-dashpot softened to last 10 substeps, whose restitution is exact at
     the solver's step; "hertz": Hertz-Mindlin (no-slip), F_n = 4/3 E* sqrt(R* delta) delta,
