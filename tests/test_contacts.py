@@ -11,7 +11,7 @@ v_t' = 5/7 v_t (a compliant contact's slip rebounds a little: see the rolling-br
 spin peaks at the transition. Rolling resistance (type A, Ai, Chen, Rotter & Ooi, Powder
 Technology 206:269, 2011): a ball rolling on level ground slows at mu_r g / (1 + I / (m r^2));
 spinning about the vertical, at (2/3) mu mu_r r m g / I (Coulomb friction over a patch of radius
-mu_r r).
+mu_r r); it rests on slopes up to tan(theta) = mu_r, Ai et al.'s definition of mu_r.
 """
 import math
 
@@ -156,6 +156,41 @@ def test_rolling_resistance_slows_rolling_and_spin_at_the_closed_form_rates_and_
     assert v == pytest.approx(v0, rel=0.005) and spin == pytest.approx(v0, rel=0.005), (v, spin)
     _, w = run(t, [0.0, 0.0, 0.0], [0.0, w0, 0.0])
     assert float(w[1]) == pytest.approx(w0, rel=0.005)
+
+
+def test_rolling_resistance_holds_a_ball_on_slopes_below_atan_mu_r_and_no_steeper(cpu):
+    """Ai et al.'s definition of mu_r: the steepest slope a ball rests on has tan(theta) = mu_r.
+    Below it the spring holds the ball (and its moment is state: a snapshot restored there goes
+    on bit for bit); above it the ball rolls down at g (sin theta - mu_r cos theta) / (1 + I /
+    (m r^2)) (m a = m g sin theta - F_t, I a / r = F_t r - mu_r r m g cos theta). The slope is
+    the ground under tilted gravity; at the default step."""
+    mu_r, g = 0.1, 9.81
+
+    def ball_on(theta):
+        # awake throughout: a sleeper's contacts are not evaluated, so nothing would test the spring
+        solver = SolverConfig(gravity=(g * math.sin(theta), -g * math.cos(theta), 0.0), sleep_speed=0.0)
+        return World(spheres([[0.0, RADIUS, 0.0]], RADIUS),
+                     MaterialConfig(friction=0.5, restitution=0.5, rolling_friction=mu_r), solver)
+
+    world = ball_on(math.atan(0.5 * mu_r))
+    world.advance(0.3)
+    snapshot = world.snapshot()
+    world.advance(0.2)
+    held = world.read_state()
+    assert np.abs(held["v"][0]).max() < 1e-3, f"a ball on a slope of tan 0.05 should rest: v {held['v'][0]}"
+    world.restore(snapshot)
+    world.advance(0.2)
+    again = world.read_state()
+    assert all(np.array_equal(held[k], again[k]) for k in ("x", "v", "q", "w")), "the restored ball went on differently"
+
+    theta = math.atan(2.0 * mu_r)
+    world = ball_on(theta)
+    mass, inertia = world.model.host["mass"][0], world.model.host["inertia"][0]
+    rate = g * (math.sin(theta) - mu_r * math.cos(theta)) / (1.0 + inertia / (mass * RADIUS ** 2))
+    world.advance(0.4)
+    v = float(world.read_state()["v"][0, 0])
+    print(f"slope tan {2 * mu_r}: v {v:.4f} m/s after 0.4 s (closed form {rate * 0.4:.4f})")
+    assert v == pytest.approx(rate * 0.4, rel=0.02)
 
 
 def test_oblique_impact_sticks_below_the_onset_and_follows_chung_ooi(cpu):
