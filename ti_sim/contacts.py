@@ -271,11 +271,11 @@ class ContactLaw:
         """Rolling and twisting resistance on i (j gets its opposite): (couple, new turn, its
         energy). An elastic-plastic spring on the relative rotation `relative` = w_i - w_j (type
         C of Ai, Chen, Rotter & Ooi 2011), of stiffness k_r = k_t R^2 (the tangential spring at
-        the lever R = r_i r_j / (r_i + r_j)) and critically damped, like the tangential one;
-        its moment `turn` is kept in the state and split anew into its parts across and along
-        the current normal. Across
-        the normal it yields at mu_r R F_n; about the normal at (2/3) mu mu_r R F_n, the Coulomb
-        torque of a contact patch of radius mu_r R (the rolling couple's lever)."""
+        the lever R = r_i r_j / (r_i + r_j)) and critically damped, like the tangential one; its
+        moment `turn` is kept in the state and split anew into its parts across and along the
+        current normal. Across the normal it yields at mu_r R F_n; about the normal at (2/3) mu
+        mu_r R F_n, the Coulomb torque of a contact patch of radius mu_r R (the rolling couple's
+        lever)."""
         m = self.model
         r = r_i * r_j / (r_i + r_j)
         k_r = k_t * r * r
@@ -287,9 +287,7 @@ class ContactLaw:
         spin, spin_turn = self._yield(turn.dot(normal) * normal, spin_rate, k_r, eta_r,
                                       2.0 / 3.0 * m.friction[None] * lever, span, dt)
         new_turn = roll_turn + spin_turn
-        energy = 0.0
-        if k_r > 0.0:
-            energy = 0.5 * new_turn.norm_sqr() / k_r
+        energy = 0.5 * new_turn.norm_sqr() / k_r  # k_t > 0 wherever the contact acts
         return roll + spin, new_turn, energy
 
     @ti.func

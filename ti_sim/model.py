@@ -203,7 +203,8 @@ class Model:
         self.parameters.set(contact_omega_sqr=(contacts.H_MAX / self.dt_max) ** 2,
                             gravity=gravity if gravity is not None else s.gravity, youngs_modulus=e_young,
                             restitution=e, friction=friction if friction is not None else m.friction,
-                            rolling_friction=rolling_friction if rolling_friction is not None else m.rolling_friction,
+                            rolling_friction=(rolling_friction if rolling_friction is not None
+                                              else m.rolling_friction),
                             global_damping=self.damping_rate, sleep_speed=s.sleep_speed,
                             friction_slope=bondlib.friction_slope(m.compressive_strength_ratio), breakable=1,
                             **self._contact_damping)
