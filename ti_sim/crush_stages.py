@@ -118,7 +118,7 @@ class CrushStages:
     @ti.func
     def stage_debris(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
         if ti.static(self.crushing):
-            ti.loop_config(serialize=self.serial)
+            ti.loop_config(serialize=self.serial_debris)
             for k in range(self.debris.live_count()):
                 if debris_dt > 0.0:
                     self.step_debris(k, debris_dt)

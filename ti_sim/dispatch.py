@@ -8,6 +8,11 @@ That gives the same bits as the parallel loops only without LLVM's fast math: wi
 same expression is rounded differently (fused multiply-adds, reassociation) inside a serial
 loop than as a parallel loop's body, so serial loops are taken only where fast math is off
 (app.backend turns it off on the CPU; test_determinism runs one thread against two).
+
+A small world's loops are too short to pay for the pool on two threads either: below
+SERIAL_BELOW_ELEMENTS elements the solver runs serially whatever the thread count, with the
+same bits. Serial and parallel loops are not mixed within a substep: a serial task between
+parallel ones measured slower than either alone (the pool's workers go idle and must wake).
 """
 import taichi as ti
 
@@ -16,8 +21,17 @@ def on_cpu() -> bool:
     return ti.lang.impl.current_cfg().arch in (ti.x64, ti.arm64)
 
 
-def serial_loops() -> bool:
-    """Whether the solver's parallel loops should run serially: on a CPU with one thread and
-    without fast math."""
+SERIAL_BELOW_ELEMENTS = 600
+"""Worlds with fewer elements run their loops serially on any CPU thread count. A substep of
+the wall's box on two threads, serial against parallel (same bits): 150 elements 0.116 against
+0.197 ms, 300: 0.205 against 0.292, 525: 0.395 against 0.465, 675: 0.495 against 0.527,
+975: 0.694 against 0.550 ms."""
+
+
+def serial_loops(n_elements: int | None = None) -> bool:
+    """Whether the solver's parallel loops should run serially: on a CPU without fast math,
+    with one thread or for a world of fewer than SERIAL_BELOW_ELEMENTS elements (None: a loop
+    whose length is not the world's, such as the debris pool's)."""
     cfg = ti.lang.impl.current_cfg()
-    return on_cpu() and cfg.cpu_max_num_threads == 1 and not cfg.fast_math
+    small = n_elements is not None and n_elements < SERIAL_BELOW_ELEMENTS
+    return on_cpu() and (cfg.cpu_max_num_threads == 1 or small) and not cfg.fast_math

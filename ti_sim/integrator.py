@@ -7,8 +7,8 @@ is handed out in element and bond order by serial stages, so a CPU run repeats b
 any thread count. Stages a scene does not need (sleeping, crushing, dust) compile to nothing.
 Loops over one value or a few balls are serial (`ti.loop_config(serialize=True)`): on the CPU
 every parallel loop costs 16-22 us of thread-pool dispatch (one or two threads), however
-little it does, which is most of a substep on a small world. On one CPU thread every loop is
-serial (`self.serial`, see dispatch.py).
+little it does, which is most of a substep on a small world. On one CPU thread, and on a world
+of a few hundred elements, every loop is serial (`self.serial`, see dispatch.py).
 """
 import taichi as ti
 
@@ -42,7 +42,8 @@ class Integrator(CrushStages):
         self.crush, self.debris, self.dust, self.seed = crush, debris, dust, seed
         self.crushing, self.has_dust = crush is not None, dust is not None  # ti.static flags
         self.sleeping = hasattr(state, "asleep")
-        self.serial = serial_loops()  # ti.static
+        self.serial = serial_loops(model.n_elements)  # ti.static
+        self.serial_debris = serial_loops()            # the pool's loop: not the world's size
         n, nb = model.n_elements, max(model.n_bonds, 1)
         if self.has_dust:
             self.crack_dust = ti.field(ti.f32, nb)  # kg of powder from bond b's crack this substep

@@ -50,7 +50,7 @@ class NeighborGrid:
         # parallel task costs 16-22 us of dispatch, more than the memset); on a GPU one thread
         # would write the whole table alone, so a parallel loop in stage_insert does it
         self.clear_in_decide = on_cpu()
-        self.serial = serial_loops()  # ti.static: on one CPU thread every loop is serial
+        self.serial = serial_loops(model.n_elements)  # ti.static: see dispatch.py
 
     @ti.func
     def clear(self):
