@@ -50,20 +50,24 @@ class _Layout:
         self.sizes = tuple(_count(element_shape(f)) for f in self.fields)
         """words per entry"""
         self.offsets = tuple(int(x) for x in np.cumsum([0] + [_count(s) for s in self.shapes]))
+        # per field, fixed while its fields are: the entries, the entries of one row, and the
+        # dtype and slice of its words (a snapshot splits a buffer of ~200 fields every frame)
+        self.entries = tuple(_count(f.shape) for f in self.fields)
+        self.row_entries = tuple(_count(f.shape[1:]) for f in self.fields)
+        self.views = tuple((name, WORD[f.dtype], slice(start, start + _count(shape)), shape)
+                           for name, f, shape, start in zip(self.names, self.fields, self.shapes, self.offsets))
         self.firsts = self.firsts_of({})
 
     def firsts_of(self, used: dict) -> np.ndarray:
         """Where each field's entries start in the copy loop when the fields named in `used`
         copy only their first used[name] rows (the others all of theirs), and its end."""
-        entries = [_count(f.shape) if name not in used else
-                   max(0, min(int(used[name]), f.shape[0])) * _count(f.shape[1:])
-                   for name, f in zip(self.names, self.fields)]
+        entries = [n if name not in used else max(0, min(int(used[name]), f.shape[0])) * row
+                   for name, f, n, row in zip(self.names, self.fields, self.entries, self.row_entries)]
         return np.cumsum([0] + entries).astype(np.int32)
 
     def split(self, buffer: np.ndarray) -> dict:
         """Each field's array, a view into `buffer`."""
-        return {name: buffer[start:start + _count(shape)].view(WORD[f.dtype]).reshape(shape)
-                for name, f, shape, start in zip(self.names, self.fields, self.shapes, self.offsets)}
+        return {name: buffer[words].view(dtype).reshape(shape) for name, dtype, words, shape in self.views}
 
     def join(self, arrays: dict) -> np.ndarray:
         buffer = np.empty(self.offsets[-1], np.int32)
