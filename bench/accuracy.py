@@ -22,8 +22,11 @@ the difference over L1 of the reference), the element-weighted fragment size dis
 (Wasserstein-1 distance of log10 size, in decades; a Kolmogorov-Smirnov distance would jump
 with every element the anchored wall, which holds most of them, loses), the debris mass and
 the dust mass made (relative), the ball's centre and the live elements' centre of mass (m).
-The chaos floor is what a 0.1 mm nudge of the ball does at the default substep (mean over
-NUDGES): errors at that level are noise, not the knob.
+The chaos floor is what a 0.1 mm nudge of the ball does (mean over NUDGES), at the default
+substep or to the reference, whichever is larger: the reference is one chaotic run too, so its
+own spread is part of any distance to it (on the wall at rolling_friction 0.35, five nudges
+apiece: the reference's nudges moved its broken-bond curve by 0.135 and its fragment sizes by
+0.183, the default's by 0.080 and 0.071). Errors at that level are noise, not the knob.
 ms = wall time of the whole simulation frame (sim + dust), median and [min, max] over the
 frames of the fracture run, after a warm-up run that compiles everything.
 
@@ -134,11 +137,13 @@ def simulation_rows(scene):
     for safety in sorted(set(DT_SAFETY) | {default_safety}, reverse=True):
         dt = safety * world.dt_limit
         runs[("dt_safety", safety)] = (elastic(dt), fracture(f"dt_safety {safety:g}", dt_max=dt))
-    floors = []
+    floors, reference_floors = [], []
     for nudge in NUDGES:
         nudged = dataclasses.replace(ball, position=tuple(np.add(ball.position, nudge)))
         floors.append(fracture_errors(fracture(f"chaos floor, ball nudged {nudge} m", nudged),
                                       runs[("dt_safety", default_safety)][1]))
+        reference_floors.append(fracture_errors(
+            fracture(f"chaos floor, reference, ball nudged {nudge} m", nudged, dt_max=reference_dt), ref_fracture))
     runs[("stiffness_scale", 1.0)] = runs[("dt_safety", default_safety)]
     for scale in STIFFNESS_SCALES:
         if scale == 1.0:
@@ -166,13 +171,15 @@ def simulation_rows(scene):
                  "substeps_per_frame": ref_fracture["substeps_per_frame"], "ms": ms, "ms_spread": spread,
                  "ms_sim": statistics.median(ref_fracture["ms_sim"]), "frames_timed": len(ref_fracture["ms"]),
                  "error": 0.0, "error_measure": "the reference itself", "observed": observed(ref_fracture)})
-    floor = {k: statistics.mean(f[k] for f in floors) for k in FRACTURE_MEASURES}
+    floor = {k: max(statistics.mean(f[k] for f in floors), statistics.mean(f[k] for f in reference_floors))
+             for k in FRACTURE_MEASURES}
     info = {"scene": scene.name, "elements": world.n_elements, "bonds": world.n_bonds,
             "spacing_m": spacing, "dt_limit_s": world.dt_limit, "default_dt_s": default_dt,
             "default_dt_safety": default_safety, "youngs_modulus_pa": scene.material.youngs_modulus,
             "reference_dt_s": reference_dt, "ball": dataclasses.asdict(ball),
             "elastic_frames": ELASTIC_FRAMES, "fracture_frames": FRACTURE_FRAMES,
             "fracture_measures": FRACTURE_MEASURES, "chaos_floor": floor, "chaos_floor_runs": floors,
+            "chaos_floor_reference_runs": reference_floors,
             "reference_broken_bonds": ref_fracture["broken"],
             "reference_elastic_motion_m": [position_rms(x, ref_elastic["start"])
                                            for x in ref_elastic["positions"]]}

@@ -56,7 +56,7 @@ def why_defaults(rows, sim, dust, render) -> dict:
         text += f"; {dearer['value']:g} costs {dearer['ms'] / d['ms']:.1f}x for {dearer['error']:.2g} m"
     if not above:
         text += ("; after fracture every aggregate error is within 2x of the chaos floor (the mean effect of "
-                 "a 0.1 mm nudge of the ball), so a smaller dt buys nothing measurable there")
+                 "a 0.1 mm nudge of the ball on the default or the reference), so a smaller dt buys nothing measurable there")
     else:
         text += "; after fracture " + ", ".join(f"{SHORT[k]} {v:.1f}x" for k, v in above.items()) + \
                 " the chaos floor"
@@ -123,8 +123,10 @@ def print_table(rows, sim, dust, render):
                      f"{e['dust_mass_rel']:7.3f} {e['ball_m']:8.1e}") if e else f"{'(reference)':>10}"
             print(f" {mark}{knob:<16}{r['value']:>7g} {r['dt']:9.3g} {r['substeps_per_frame']:5d} {r['ms']:7.0f} "
                   f"[{r['ms_spread'][0]:6.0f},{r['ms_spread'][1]:6.0f}] {cells}")
-    top = {k: max(f[k] for f in sim["chaos_floor_runs"]) for k in floor}
-    print(f"  chaos floor, 0.1 mm ball nudges at the default dt, mean (largest) of {len(sim['chaos_floor_runs'])}: "
+    runs = sim["chaos_floor_runs"] + sim.get("chaos_floor_reference_runs", [])
+    top = {k: max(f[k] for f in runs) for k in floor}
+    print(f"  chaos floor, 0.1 mm ball nudges, the larger mean of the default's and the reference's "
+          f"{len(sim['chaos_floor_runs'])} (largest of all): "
           + ", ".join(f"{name} {floor[k]:.3f} ({top[k]:.3f})" for name, k in
                       (("bonds", "broken_bonds_l1"), ("frag", "fragment_w1_log10"), ("debris", "debris_mass_rel"),
                        ("dust", "dust_mass_rel"), ("ball m", "ball_m"))))

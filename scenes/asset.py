@@ -10,7 +10,7 @@ import os
 
 import numpy as np
 
-from scenes.base import Scene
+from scenes.base import FRAGMENT_ROLLING_FRICTION, Scene
 from ti_sim.config import ConfigError, ControlConfig, MaterialConfig, Projectile
 
 SIZE = 2.0
@@ -80,7 +80,8 @@ def asset_scene(mesh_path: str, map_path: str | None = None, map_axis: str = "z"
         mesh=placed.copy,
         spacing=spacing,
         material=MaterialConfig(tensile_strain_limit=2.0e-3, shear_strain_limit=8.0e-3,
-                                bending_angle_limit=0.04, twist_angle_limit=0.05),
+                                bending_angle_limit=0.04, twist_angle_limit=0.05,
+                                rolling_friction=FRAGMENT_ROLLING_FRICTION),
         control=control,
         projectiles=(ball,),
         anchor_below=0.6 * spacing,

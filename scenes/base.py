@@ -12,6 +12,18 @@ from ti_render.config import Lighting
 from ti_sim.config import (ControlConfig, CrushConfig, DustConfig, MaterialConfig, Projectile,
                            SolverConfig)
 
+FRAGMENT_ROLLING_FRICTION = 0.35
+"""material.rolling_friction of the scenes' objects: how well a Voronoi cell of the jittered
+packing rests on a slope by its faces, the tangent of the tilt at which it tips over (the
+distance from the foot of its centroid to the nearest edge of the face it stands on, over its
+height above that face), the median over 400 cells' faces weighted by face area: 0.36 on
+`wall`, 0.40 on `pillar` (quartiles 0.15-0.71). Ai et al. (2011) define mu_r as that tangent.
+Without it the scenes' loose elements roll away on the ground or spin in place (40-95 rad/s) for
+ever. At the default step it changes the fracture within the chaos floor: on the wall, five
+0.1 mm nudges of the ball each run at the default step and at dt/8 differed pairwise by a
+broken-bond curve L1 of 0.149 and fragment sizes of 0.108 decades (mean), against 0.135 and
+0.183 between the reference's own nudges (0.084 and 0.070 pairwise at 0)."""
+
 
 @dataclass(frozen=True)
 class Scene:

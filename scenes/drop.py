@@ -2,7 +2,7 @@
 import numpy as np
 import trimesh
 
-from scenes.base import Scene
+from scenes.base import FRAGMENT_ROLLING_FRICTION, Scene
 from ti_sim.config import MaterialConfig
 
 
@@ -23,7 +23,8 @@ SCENE = Scene(
     # limits are raised by about sqrt(E_stone / E): the same breaking pattern at this stiffness
     material=MaterialConfig(density=2500.0, youngs_modulus=5.0e7, tensile_strain_limit=8.0e-3,
                             shear_strain_limit=2.0e-2, bending_angle_limit=0.06,
-                            twist_angle_limit=0.08, restitution=0.2, friction=0.7),
+                            twist_angle_limit=0.08, restitution=0.2, friction=0.7,
+                            rolling_friction=FRAGMENT_ROLLING_FRICTION),
     camera_eye=(2.6, 1.7, -3.4),
     camera_target=(0.0, 0.5, 0.0),
     surface_color=(0.74, 0.62, 0.45),

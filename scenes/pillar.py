@@ -1,7 +1,7 @@
 """`pillar`: a stone column hit hard at mid-height, crushing its middle into debris and dust."""
 import trimesh
 
-from scenes.base import Scene
+from scenes.base import FRAGMENT_ROLLING_FRICTION, Scene
 from ti_sim.config import CrushConfig, DustConfig, MaterialConfig, Projectile
 
 
@@ -18,7 +18,8 @@ SCENE = Scene(
     spacing=0.08,
     material=MaterialConfig(density=2400.0, youngs_modulus=5.0e7, tensile_strain_limit=2.0e-3,
                             shear_strain_limit=8.0e-3, bending_angle_limit=0.04,
-                            twist_angle_limit=0.05, restitution=0.3, friction=0.6),
+                            twist_angle_limit=0.05, restitution=0.3, friction=0.6,
+                            rolling_friction=FRAGMENT_ROLLING_FRICTION),
     # crushing needs compression far beyond the tensile limits: it happens where the ball lands
     crush=CrushConfig(enabled=True, surface_energy=1.0, distribution_modulus=0.8, dust_size=0.006),
     dust=DustConfig(enabled=True),

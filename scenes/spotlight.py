@@ -2,7 +2,7 @@
 ball shatters in the beam: light shafts and the shadows of fragments."""
 import trimesh
 
-from scenes.base import Scene
+from scenes.base import FRAGMENT_ROLLING_FRICTION, Scene
 from ti_render.config import Lighting, Spot
 from ti_sim.config import CrushConfig, DustConfig, MaterialConfig, Projectile
 
@@ -22,7 +22,8 @@ SCENE = Scene(
     spacing=0.07,
     material=MaterialConfig(density=2200.0, youngs_modulus=5.0e7, tensile_strain_limit=1.0e-3,
                             shear_strain_limit=8.0e-3, bending_angle_limit=0.03,
-                            twist_angle_limit=0.04, restitution=0.3, friction=0.6),
+                            twist_angle_limit=0.04, restitution=0.3, friction=0.6,
+                            rolling_friction=FRAGMENT_ROLLING_FRICTION),
     crush=CrushConfig(enabled=True, surface_energy=2.0),
     # a closed room holding a thin haze that settles slowly: the beam shows from the start
     dust=DustConfig(enabled=True, room=True, haze=0.3, padding=2.0, height=4.0,

@@ -6,7 +6,7 @@ import os
 
 import trimesh
 
-from scenes.base import Scene
+from scenes.base import FRAGMENT_ROLLING_FRICTION, Scene
 from ti_sim.config import ControlConfig, CrushConfig, MaterialConfig, Projectile
 
 ASSETS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "assets")
@@ -41,7 +41,8 @@ SCENE = Scene(
                             # the hierarchy's levels are set for bonds whose shear strength does
                             # not grow with compression: at the default 10, shear-proof bonds
                             # under the ball pass the blow on and the shoulders split at 4 m/s
-                            compressive_strength_ratio=1.0),
+                            compressive_strength_ratio=1.0,
+                            rolling_friction=FRAGMENT_ROLLING_FRICTION),
     crush=CrushConfig(enabled=False),
     control=ControlConfig(mode="hierarchy", map=os.path.join(ASSETS, "statue_map.png"),
                           map_axis="z", p0=0.4, pH=1.6, exponent=2.0, levels=6),

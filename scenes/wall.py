@@ -3,7 +3,7 @@ import os
 
 import trimesh
 
-from scenes.base import Scene
+from scenes.base import FRAGMENT_ROLLING_FRICTION, Scene
 from ti_sim.config import ControlConfig, CrushConfig, DustConfig, MaterialConfig, Projectile
 
 MAP = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "assets", "wall_map.png")
@@ -26,7 +26,8 @@ SCENE = Scene(
     # chunks instead of being punched through element by element
     material=MaterialConfig(density=2000.0, youngs_modulus=5.0e7, tensile_strain_limit=0.7e-3,
                             shear_strain_limit=8.0e-3, bending_angle_limit=0.03,
-                            twist_angle_limit=0.04, restitution=0.3, friction=0.6),
+                            twist_angle_limit=0.04, restitution=0.3, friction=0.6,
+                            rolling_friction=FRAGMENT_ROLLING_FRICTION),
     # only the elements the ball hammers crush (a few dozen); the rest breaks by its bonds
     crush=CrushConfig(enabled=True, surface_energy=4.0),
     dust=DustConfig(enabled=True),
