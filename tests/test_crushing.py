@@ -65,7 +65,7 @@ def test_top_size_falls_with_energy_and_crush_threshold_is_where_it_reaches_the_
 def pillar_run():
     """The pillar scene run for 20 frames (2/3 s) without rendering: the ball crushes the
     column in frame 0, the falling column crushes more from frame 8 on, and the first pieces
-    fall asleep on the ground from frame 14 (1,640 asleep of 100,949 by frame 19)."""
+    fall asleep on the ground from frame 16 (1,556 asleep of 102,814 by frame 19)."""
     init_taichi("cpu", log_level=ti.WARN)
     from scenes import get_scene
     from ti_sim.build import build_simulation
