@@ -56,7 +56,8 @@ def why_defaults(rows, sim, dust, render) -> dict:
         text += f"; {dearer['value']:g} costs {dearer['ms'] / d['ms']:.1f}x for {dearer['error']:.2g} m"
     if not above:
         text += ("; after fracture every aggregate error is within 2x of the chaos floor (the mean effect of "
-                 "a 0.1 mm nudge of the ball on the default or the reference), so a smaller dt buys nothing measurable there")
+                 "a 0.1 mm nudge of the ball on the default or the reference), so a smaller dt buys "
+                 "nothing measurable there")
     else:
         text += "; after fracture " + ", ".join(f"{SHORT[k]} {v:.1f}x" for k, v in above.items()) + \
                 " the chaos floor"

@@ -11,8 +11,10 @@ loop than as a parallel loop's body, so serial loops are taken only where fast m
 
 A small world's loops are too short to pay for the pool on two threads either: below
 SERIAL_BELOW_ELEMENTS elements the solver runs serially whatever the thread count, with the
-same bits. Serial and parallel loops are not mixed within a substep: a serial task between
-parallel ones measured slower than either alone (the pool's workers go idle and must wake).
+same bits. The choice is the whole world's, not each loop's: with the bond and force loops
+parallel and the rest serial, a substep measured slower than either way alone (the pool's
+workers go idle during the serial tasks and must wake). Only the debris pool's loop, whose
+length is the pool's, keeps the thread rule.
 """
 import taichi as ti
 
