@@ -1,5 +1,5 @@
 """`python main.py bench scenes`: what each scene computes, what it costs, and proof that what
-it does not use costs nothing. Results: bench/results/scenes.json and scenes.png.
+it does not use costs nothing. Results: bench/results/scenes.json (a table, no plot).
 
 For every scene, two fresh processes (bench/worker.py: `python -m bench.scenes SCENE profile|time
 --out PATH`; one with Taichi's kernel profiler, for the launches; one without, for the
