@@ -26,7 +26,10 @@ The chaos floor is what a 0.1 mm nudge of the ball does (mean over NUDGES), at t
 substep or to the reference, whichever is larger: the reference is one chaotic run too, so its
 own spread is part of any distance to it (on the wall at rolling_friction 0.35, five nudges
 apiece: the reference's nudges moved its broken-bond curve by 0.135 and its fragment sizes by
-0.183, the default's by 0.080 and 0.071). Errors at that level are noise, not the knob.
+0.183, the default's by 0.080 and 0.071). Errors at that level are noise, not the knob. The
+paired errors are the default's distance to the reference with the same ball, averaged over
+the unnudged pair and each nudge's: an estimate of the default's error less at the mercy of
+one chaotic draw than the single pair in the table.
 ms = wall time of the whole simulation frame (sim + dust), median and [min, max] over the
 frames of the fracture run, after a warm-up run that compiles everything.
 
@@ -137,13 +140,16 @@ def simulation_rows(scene):
     for safety in sorted(set(DT_SAFETY) | {default_safety}, reverse=True):
         dt = safety * world.dt_limit
         runs[("dt_safety", safety)] = (elastic(dt), fracture(f"dt_safety {safety:g}", dt_max=dt))
+    default_fracture = runs[("dt_safety", default_safety)][1]
     floors, reference_floors = [], []
+    paired = [fracture_errors(default_fracture, ref_fracture)]  # the default against the reference, same ball
     for nudge in NUDGES:
         nudged = dataclasses.replace(ball, position=tuple(np.add(ball.position, nudge)))
-        floors.append(fracture_errors(fracture(f"chaos floor, ball nudged {nudge} m", nudged),
-                                      runs[("dt_safety", default_safety)][1]))
-        reference_floors.append(fracture_errors(
-            fracture(f"chaos floor, reference, ball nudged {nudge} m", nudged, dt_max=reference_dt), ref_fracture))
+        run = fracture(f"chaos floor, ball nudged {nudge} m", nudged)
+        ref_run = fracture(f"chaos floor, reference, ball nudged {nudge} m", nudged, dt_max=reference_dt)
+        floors.append(fracture_errors(run, default_fracture))
+        reference_floors.append(fracture_errors(ref_run, ref_fracture))
+        paired.append(fracture_errors(run, ref_run))
     runs[("stiffness_scale", 1.0)] = runs[("dt_safety", default_safety)]
     for scale in STIFFNESS_SCALES:
         if scale == 1.0:
@@ -180,6 +186,8 @@ def simulation_rows(scene):
             "elastic_frames": ELASTIC_FRAMES, "fracture_frames": FRACTURE_FRAMES,
             "fracture_measures": FRACTURE_MEASURES, "chaos_floor": floor, "chaos_floor_runs": floors,
             "chaos_floor_reference_runs": reference_floors,
+            "paired_errors": {k: statistics.mean(p[k] for p in paired) for k in FRACTURE_MEASURES},
+            "paired_error_runs": paired,
             "reference_broken_bonds": ref_fracture["broken"],
             "reference_elastic_motion_m": [position_rms(x, ref_elastic["start"])
                                            for x in ref_elastic["positions"]]}

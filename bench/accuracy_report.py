@@ -131,6 +131,13 @@ def print_table(rows, sim, dust, render):
           + ", ".join(f"{name} {floor[k]:.3f} ({top[k]:.3f})" for name, k in
                       (("bonds", "broken_bonds_l1"), ("frag", "fragment_w1_log10"), ("debris", "debris_mass_rel"),
                        ("dust", "dust_mass_rel"), ("ball m", "ball_m"))))
+    if "paired_errors" in sim:
+        pairs = sim["paired_error_runs"]
+        print(f"  the default against the reference with the same ball, mean [min, max] of {len(pairs)} pairs: "
+              + ", ".join(f"{name} {sim['paired_errors'][k]:.3f} [{min(p[k] for p in pairs):.3f}, "
+                          f"{max(p[k] for p in pairs):.3f}]" for name, k in
+                          (("bonds", "broken_bonds_l1"), ("frag", "fragment_w1_log10"),
+                           ("debris", "debris_mass_rel"), ("dust", "dust_mass_rel"), ("ball m", "ball_m"))))
     print(f"\ndust: {dust['workload']}, {dust['frames']} frames; reference {dust['resolution_reference'][0]} cells / "
           f"{dust['resolution_reference'][1]} iterations (resolution), {dust['iteration_reference']} iterations "
           f"(iterations); ms per DustGrid.step, median [min, max]")
