@@ -24,9 +24,7 @@ with every element the anchored wall, which holds most of them, loses), the debr
 the dust mass made (relative), the ball's centre and the live elements' centre of mass (m).
 The chaos floor is what a 0.1 mm nudge of the ball does (mean over NUDGES), at the default
 substep or to the reference, whichever is larger: the reference is one chaotic run too, so its
-own spread is part of any distance to it (on the wall at rolling_friction 0.35, five nudges
-apiece: the reference's nudges moved its broken-bond curve by 0.135 and its fragment sizes by
-0.183, the default's by 0.080 and 0.071). Errors at that level are noise, not the knob. The
+own spread is part of any distance to it. Errors at that level are noise, not the knob. The
 paired errors are the default's distance to the reference with the same ball, averaged over
 the unnudged pair and each nudge's: an estimate of the default's error less at the mercy of
 one chaotic draw than the single pair in the table.

@@ -8,8 +8,8 @@ tan(theta) >= 3.5 mu (1 + e) the contact slides throughout, v_t'/v_t = 1 - mu (1
 tan(theta) and omega R = 2.5 mu (1 + e) v_n; below it the contact point stops slipping and
 v_t' = 5/7 v_t (a compliant contact's slip rebounds a little: see the rolling-branch test). Chung & Ooi (Granular Matter 13:643, 2011), Test 4 (alumina, e = 0.98, mu =
 0.092): v_t'/v_t rises from about 0.6 at small angles to 1 at grazing incidence, and the
-spin peaks at the transition. Rolling resistance (type A, Ai, Chen, Rotter & Ooi, Powder
-Technology 206:269, 2011): a ball rolling on level ground slows at mu_r g / (1 + I / (m r^2));
+spin peaks at the transition. Rolling resistance (the elastic-plastic spring of type C, Ai,
+Chen, Rotter & Ooi, Powder Technology 206:269, 2011): a ball rolling on level ground slows at mu_r g / (1 + I / (m r^2));
 spinning about the vertical, at (2/3) mu mu_r r m g / I (Coulomb friction over a patch of radius
 mu_r r); it rests on slopes up to tan(theta) = mu_r, Ai et al.'s definition of mu_r.
 """
