@@ -99,12 +99,11 @@ def test_knobs_match_a_rebuilt_world_and_restore(cpu):
     mass, inertia = bondlib.element_mass_properties(body.volumes, material.density)
     soft = MaterialConfig(**{**UNBREAKABLE, "youngs_modulus": material.youngs_modulus * scale})
     consts = bondlib.bond_constants(body, soft, mass, inertia)
-    omega, gamma = bondlib.stability_limits(body, consts, mass, inertia, soft, ground=world.solver.ground)
+    rebuilt = World(body, soft, world.solver, kinematic=world.model.host["kinematic"].astype(bool))
     with cases.stiffness_scaled(world, scale):
         np.testing.assert_allclose(world.model.stiffness.to_numpy(), consts["stiffness"], rtol=1e-6)
         np.testing.assert_allclose(world.model.damping.to_numpy(), consts["damping"], rtol=1e-6)
-        assert world.dt_max == pytest.approx(world.solver.dt_safety * bondlib.stable_step(omega, gamma),
-                                             rel=1e-6)
+        assert world.dt_max == rebuilt.dt_max > dt_max, (world.dt_max, rebuilt.dt_max, dt_max)
         assert float(world.model.youngs_modulus[None]) == pytest.approx(soft.youngs_modulus, rel=1e-6)
     with cases.unbreakable(world):
         assert np.all(world.model.limit.to_numpy() >= 1e5 * saved["limit"])

@@ -278,28 +278,44 @@ def test_slowly_loaded_sleeper_wakes(cpu):
     assert np.abs(stretch[1:-1] - expected[1:-1]).max() < 0.1 * stretch[-1], stretch
 
 
-def test_live_contact_changes_recompute_the_stable_step(cpu):
+@pytest.mark.parametrize("bound", ["spectral", "gershgorin"])
+def test_live_contact_changes_recompute_the_stable_step(cpu, bound):
     """set_parameters(restitution=..., youngs_modulus=...) changes the contact terms of the
-    step bound: the substep equals that of a world built with those contacts (the bound's
-    closed form, bonds as built), and a fixed dt above the new bound is refused."""
+    step bound at once (bonds as built). Gershgorin's row sums are a closed form, so the
+    substep is exactly theirs (a world built with the new restitution has it too); the spectral
+    bound adds a stiffer or more damped ground by Weyl's inequality instead of solving again,
+    so the substep is at most the exact limit for the new ground (it stays stable) and within
+    10% of it. A fixed dt above the new bound is refused."""
     import dataclasses
     from ti_sim import bonds as bondlib
+    from ti_sim import step_bound
     body = lattice((4, 2, 2), 0.05)
-    material = MaterialConfig()
-    world = World(body, material, SolverConfig())
+    material, solver = MaterialConfig(), SolverConfig(step_bound=bound)
+    world = World(body, material, solver)
     before = world.dt_max
-    world.set_parameters(restitution=0.05)  # more contact damping: a smaller stable step
-    rebuilt = World(body, dataclasses.replace(material, restitution=0.05), SolverConfig())
-    assert world.dt_max == rebuilt.dt_max < before, (world.dt_max, rebuilt.dt_max, before)
-    world.set_parameters(youngs_modulus=4.0 * material.youngs_modulus)
     mass, inertia = bondlib.element_mass_properties(body.volumes, material.density)
     consts = bondlib.bond_constants(body, material, mass, inertia)
-    stiff = dataclasses.replace(material, youngs_modulus=4.0 * material.youngs_modulus)
-    omega, gamma = bondlib.stability_limits(body, consts, mass, inertia, stiff)
-    assert world.dt_limit == pytest.approx(float(bondlib.stable_step(omega, gamma)), rel=1e-12)
-    world.set_parameters()
-    assert world.dt_max == before, "back to the built contacts, back to the built step"
-    fixed = World(body, material, SolverConfig(dt=0.99 * before))
+    free = np.ones(len(mass), bool)
+    for change in ({"restitution": 0.05}, {"youngs_modulus": 4.0 * material.youngs_modulus}):
+        world.set_parameters(**change)  # more contact damping, stiffer contacts: a smaller step
+        contacts = dataclasses.replace(material, **change)
+        if bound == "gershgorin":
+            omega, gamma = step_bound.gershgorin_limits(body, consts, mass, inertia, contacts)
+            exact = float(step_bound.stable_step(omega, gamma))
+            assert world.dt_max == pytest.approx(exact, rel=1e-12), (change, world.dt_max, exact)
+        else:
+            k, c = step_bound.bond_network_matrices(body, consts, mass, inertia, free)
+            ground = step_bound.ground_terms(body, mass, contacts, True)
+            exact = min(step_bound.bond_network_step(k, c, *ground)[0],
+                        step_bound.contact_row_step(body, mass, contacts, True)[0])
+            assert 0.9 * exact < world.dt_max <= exact, (change, world.dt_max, exact)
+        assert world.dt_max < before, (change, world.dt_max, before)
+        if "restitution" in change:
+            rebuilt = World(body, contacts, solver).dt_max  # built with this restitution
+            assert world.dt_max == pytest.approx(rebuilt, rel=0.1 if bound == "spectral" else 1e-12)
+        world.set_parameters()
+        assert world.dt_max == before, "back to the built contacts, back to the built step"
+    fixed = World(body, material, SolverConfig(dt=0.99 * before, step_bound=bound))
     limit = fixed.dt_limit
     with pytest.raises(ConfigError, match="above the stable limit"):
         fixed.set_parameters(restitution=0.05)

@@ -98,66 +98,6 @@ def break_limits(material, scale) -> np.ndarray:
     return np.ascontiguousarray(np.asarray(scale, np.float64)[:, None] * base, dtype=np.float32)
 
 
-CONTACTS_IN_BOUND = 6
-"""Element contacts the stable-step bound lets one element press at once (besides the ground):
-a heap or an overlapping packing loads each element from several sides."""
-
-
-def _row_sums(pair, mass, inertia, trans_coeff, rot_coeff, trans, rot):
-    """Gershgorin row sums of M^-1/2 C M^-1/2 over the bonds, added into trans and rot."""
-    i, j = pair[:, 0], pair[:, 1]
-    geo_m = 1.0 / np.sqrt(mass[i] * mass[j])
-    geo_i = 1.0 / np.sqrt(inertia[i] * inertia[j])
-    np.add.at(trans, i, trans_coeff * (1.0 / mass[i] + geo_m))
-    np.add.at(trans, j, trans_coeff * (1.0 / mass[j] + geo_m))
-    np.add.at(rot, i, rot_coeff * (1.0 / inertia[i] + geo_i))
-    np.add.at(rot, j, rot_coeff * (1.0 / inertia[j] + geo_i))
-
-
-def stability_limits(packing, bonds, mass, inertia, material, ground=True):
-    """(omega_max, gamma_max): upper bounds of the highest angular frequency (rad/s) and of the
-    largest damping rate (1/s) of the elements' modes.
-
-    Gershgorin on M^-1/2 K M^-1/2: omega^2 <= max_i sum_j k_ij (1/m_i + 1/sqrt(m_i m_j)), for
-    translation (k = max(k_n, k_s), plus one ground contact) and rotation (k_b or k_t plus the
-    shear spring's lever k_s |a|^2); the same sums over the bonds' damping coefficients bound
-    gamma. An element may instead press the ground and CONTACTS_IN_BOUND other elements at once
-    (contact stiffness at the largest radius, with the contact damping of the restitution);
-    each element takes the larger of its bonded and its contact row (ground: whether the
-    ground plane is there to press)."""
-    from .contacts import CONTACT_STIFFNESS_FACTOR
-    n = len(mass)
-    pair = bonds["pair"].astype(np.int64)
-    k = bonds["stiffness"].astype(np.float64)
-    c = bonds["damping"].astype(np.float64)
-    lever = np.maximum(np.sum(bonds["attach_i"].astype(np.float64) ** 2, 1),
-                       np.sum(bonds["attach_j"].astype(np.float64) ** 2, 1))
-    r = packing.radii.astype(np.float64)
-    r_max = float(r.max(initial=0.0))
-    factor, zeta = CONTACT_STIFFNESS_FACTOR * material.youngs_modulus, material.contact_damping_ratio
-    k_ground = factor * 2.0 * r_max if ground else 0.0
-    eta_ground = 2.0 * zeta * np.sqrt(k_ground * mass)
-    trans, rot = k_ground / mass, np.zeros(n)
-    trans_damp, rot_damp = eta_ground / mass, np.zeros(n)
-    _row_sums(pair, mass, inertia, np.maximum(k[:, 0], k[:, 1]),
-              np.maximum(k[:, 2], k[:, 3]) + k[:, 1] * lever, trans, rot)
-    c_trans = np.maximum(c[:, 0], c[:, 1])
-    _row_sums(pair, mass, inertia, c_trans, np.maximum(c[:, 2], c[:, 3]) + c_trans * lever,
-              trans_damp, rot_damp)
-    k_contact = factor * 2.0 * r * r_max / np.maximum(r + r_max, 1e-30)
-    contact = (k_ground + CONTACTS_IN_BOUND * k_contact * (1.0 + np.sqrt(mass / mass.min()))) / mass
-    contact_damp = 2.0 * zeta * np.sqrt(contact)
-    omega2 = np.maximum(np.maximum(trans, contact), rot)
-    gamma = np.maximum(np.maximum(trans_damp, contact_damp), rot_damp)
-    return float(np.sqrt(omega2.max(initial=0.0))), float(gamma.max(initial=0.0))
-
-
-def stable_step(omega, gamma):
-    """Largest dt for which symplectic Euler with explicit damping keeps a mode of frequency
-    omega and damping rate gamma bounded: dt^2 omega^2 + 2 gamma dt <= 4 (2 / omega undamped)."""
-    return (np.sqrt(gamma * gamma + 4.0 * omega * omega) - gamma) / (omega * omega)
-
-
 @ti.func
 def _inverse_jacobian_coefficient(angle_sqr):
     """c(theta) in J_l^-1(theta) = I - [theta]x / 2 + c [theta]x^2 (SO(3) log-map derivative);

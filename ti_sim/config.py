@@ -119,6 +119,9 @@ def restitution_damping_ratio(restitution: float) -> float:
     return -log_e / math.sqrt(math.pi ** 2 + log_e ** 2)
 
 
+STEP_BOUNDS = ("spectral", "gershgorin")
+
+
 @dataclass(frozen=True)
 class SolverConfig:
     """Time stepping, external fields and fixed capacities."""
@@ -130,12 +133,17 @@ class SolverConfig:
     (dt = dt_safety * the stable step bound). A value above the bound is refused."""
     dt_safety: float = 1.0
     """Fraction of the stable step bound used when dt is derived, in (0, 1]. The bound (bonds'
-    and contacts' stiffness and damping, Gershgorin) is conservative: bench stress measures the
+    and contacts' stiffness and damping, see step_bound) is conservative: bench stress measures the
     real limit 1.4-2 times above it. On `wall` (bench accuracy) the default's impact stays
     within 1.2e-5 m (1.2e-4 of the spacing, first order in dt) of a run at dt/8, and after
     fracture its aggregates differ from that run less than a 0.1 mm nudge of the ball changes
     them; 1.3 times the step (23% fewer substeps) moved the crushed dust mass by 100%, past the
     largest nudge's 71%."""
+    step_bound: str = "spectral"
+    """How the stable step bound is found (ti_sim/step_bound.py): "spectral", the bond network's
+    own stability limit, from a few Lanczos solves at build (0.1-1 s at a few thousand
+    elements, cached on disk); "gershgorin", row sums of the same matrices, no eigen solve,
+    1.4-1.7 times below the real limit."""
     global_damping: float = 0.0
     """Velocity damping rate, 1/s (0 for physics; >0 only for dynamic relaxation to statics)."""
     sleep_speed: float = 1.0e-3
@@ -165,6 +173,8 @@ class SolverConfig:
         if self.dt is not None:
             _positive(owner, "dt", self.dt)
         _in_range(owner, "dt_safety", self.dt_safety, 0.0, 1.0, lo_open=True)
+        if self.step_bound not in STEP_BOUNDS:
+            raise ConfigError(f"solver.step_bound must be one of {', '.join(STEP_BOUNDS)}, got {self.step_bound!r}.")
         _in_range(owner, "global_damping", self.global_damping, 0.0, 1e6)
         _in_range(owner, "sleep_speed", self.sleep_speed, 0.0, 1.0)
         _positive(owner, "sleep_time", self.sleep_time)

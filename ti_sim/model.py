@@ -29,12 +29,14 @@ Fields (N elements, B bonds; float32 unless said, SI units):
 them there), `parameters` the run-time parameters' host values.
 """
 import dataclasses
+import os
 
 import numpy as np
 import taichi as ti
 
 from . import bonds as bondlib
-from . import contacts, crushing
+from . import contacts, crushing, step_bound
+from .cache import CACHE_DIR, cached
 from .config import ConfigError
 from .fields import WORD, HostValues, write_fields
 
@@ -47,6 +49,7 @@ class Model:
         mass, inertia = bondlib.element_mass_properties(packing.volumes, material.density)
         self._mass_properties = mass, inertia
         kin = np.zeros(n, bool) if kinematic is None else np.asarray(kinematic, bool)
+        self._free = ~kin
         self.strength_scale = strength_scale
         self.contact_material = material
         consts = self._derive(material)
@@ -145,18 +148,37 @@ class Model:
         mass, inertia = self._mass_properties
         consts = bondlib.bond_constants(self.packing, material, mass, inertia, self.strength_scale)
         self._bond_constants = consts
+        self._bond_step = self._bond_network_step(consts, material) if self.solver.step_bound == "spectral" else None
         self._bound_step(material)
         self.material = material
         return consts
+
+    def _bond_network_step(self, consts, material):
+        """step_bound.step_limit's `bond_step` for these bonds on the ground of `material`: the
+        Lanczos solves take 0.2-1 s at a few thousand elements, so they are kept on disk by
+        their inputs."""
+        mass, inertia, free = *self._mass_properties, self._free
+        ground_k, ground_c = (g[free] for g in step_bound.ground_terms(self.packing, mass, material,
+                                                                        self.solver.ground))
+        names = ("pair", "stiffness", "damping", "attach_i", "attach_j")
+        key = ("bond network step", step_bound.SPECTRAL_VERSION, self.packing.positions, mass, inertia,
+               free, ground_k, ground_c, *(consts[name] for name in names))
+
+        def solve():
+            stiffness, damping = step_bound.bond_network_matrices(self.packing, consts, mass, inertia, free)
+            return {"step": np.array(step_bound.bond_network_step(stiffness, damping, ground_k, ground_c))}
+
+        step = cached(os.path.join(CACHE_DIR, "step_bound"), key, solve)["step"]
+        return (*(float(x) for x in step), ground_k, ground_c)
 
     def _bound_step(self, contact_material):
         """omega_max, gamma_max, dt_limit and dt_max for the bonds as built and contacts of the
         material `contact_material` (its E and restitution)."""
         mass, inertia = self._mass_properties
         solver = self.solver
-        omega, gamma = bondlib.stability_limits(self.packing, self._bond_constants, mass, inertia, contact_material,
-                                                ground=solver.ground)
-        limit = float(bondlib.stable_step(omega, gamma))
+        limit, omega, gamma = step_bound.step_limit(solver.step_bound, self.packing, self._bond_constants, mass,
+                                                    inertia, contact_material, solver.ground, self._free,
+                                                    self._bond_step)
         if solver.dt is not None and solver.dt > limit:
             raise ConfigError(f"solver.dt = {solver.dt:.3g} s is above the stable limit "
                               f"{limit:.3g} s of this material and packing; use at most "
