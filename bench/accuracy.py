@@ -10,7 +10,10 @@ scene's settled state with the scene's ball moved along its ballistic path to BA
 it touches the wall, so t = 0 is the impact; frames of 1/30 s run as the window and the renderer run them,
 Simulation.step_frame: the elements, then the dust grid once it holds dust):
 * knob `dt_safety` (SolverConfig.dt_safety, substep = dt_safety * World.dt_limit) against a
-  reference at the default substep / REFERENCE_DIVISOR;
+  reference at the default substep / REFERENCE_DIVISOR; one row runs at the other stable step
+  bound (solver.step_bound "spectral" beside the default "gershgorin", given as its fraction
+  of the default's: `bound` says which), the update's exact linear limit, so no row runs
+  above it;
 * knob `stiffness_scale`: Young's modulus times s (bond and contact stiffness, bond damping
   times sqrt(s), the substep from the softer limit, the state settled again), against the same
   full-stiffness reference. A softer wall is another model: its error does not vanish with dt.
@@ -73,7 +76,7 @@ from ti_sim.config import CONTACT_LAWS, DustConfig, MaterialConfig
 from ti_sim.dust import DustGrid
 
 SCENE = "wall"
-DT_SAFETY = (1.3, 1.0, 0.5, 0.25)
+DT_SAFETY = (1.0, 0.5, 0.25)
 REFERENCE_DIVISOR = 8
 STIFFNESS_SCALES = (1.0, 0.5, 0.25, 0.1)
 ELASTIC_FRAMES = 2
@@ -135,7 +138,9 @@ def simulation_rows(scene):
     note(f"accuracy: reference at dt / {REFERENCE_DIVISOR} = {reference_dt:.3g} s ...")
     ref_elastic, ref_fracture = elastic(reference_dt), fracture("reference", dt_max=reference_dt)
     runs = {}
-    for safety in sorted(set(DT_SAFETY) | {default_safety}, reverse=True):
+    other = "spectral" if world.solver.step_bound == "gershgorin" else "gershgorin"
+    other_safety = world.model.step_limit_with(other) / world.dt_limit
+    for safety in sorted(set(DT_SAFETY) | {default_safety, other_safety}, reverse=True):
         dt = safety * world.dt_limit
         runs[("dt_safety", safety)] = (elastic(dt), fracture(f"dt_safety {safety:g}", dt_max=dt))
     default_fracture = runs[("dt_safety", default_safety)][1]
@@ -161,7 +166,8 @@ def simulation_rows(scene):
         default = value == (default_safety if knob == "dt_safety" else 1.0)
         ms, spread = _spread(fr["ms"])
         errs = elastic_errors(el, ref_elastic, spacing)
-        rows.append({"knob": knob, "value": value, "default": default, "reference": False,
+        bound = other if knob == "dt_safety" and value == other_safety else world.solver.step_bound
+        rows.append({"knob": knob, "value": value, "default": default, "reference": False, "bound": bound,
                      "dt": fr["dt"], "substeps_per_frame": fr["substeps_per_frame"],
                      "ms": ms, "ms_spread": spread, "ms_sim": statistics.median(fr["ms_sim"]),
                      "frames_timed": len(fr["ms"]), "error": errs["position_rms_m"],

@@ -49,11 +49,13 @@ def why_defaults(rows, sim, dust, render) -> dict:
     floor = sim["chaos_floor"]
     ratios = _over_floor(d, floor)
     above = {k: v for k, v in ratios.items() if v > 2.0}
-    text = (f"dt_safety {d['value']:g} of the Gershgorin limit: {d['substeps_per_frame']} substeps and "
+    text = (f"dt_safety {d['value']:g} of the stable step bound: {d['substeps_per_frame']} substeps and "
             f"{d['ms']:.0f} ms per frame, impact position error {d['error']:.2g} m "
             f"({d['position_rms_over_spacing']:.1e} of the spacing)")
+    named = lambda r: f" (the {r['bound']} bound)" if r.get("bound", d.get("bound")) != d.get("bound") else ""
     if dearer:
-        text += f"; {dearer['value']:g} costs {dearer['ms'] / d['ms']:.1f}x for {dearer['error']:.2g} m"
+        text += (f"; {dearer['value']:.3g}{named(dearer)} takes {dearer['substeps_per_frame']} substeps "
+                 f"({dearer['ms'] / d['ms']:.1f}x the time) for {dearer['error']:.2g} m")
     if not above:
         text += ("; after fracture every aggregate error is within 2x of the chaos floor (the mean effect of "
                  "a 0.1 mm nudge of the ball on the default or the reference), so a smaller dt buys "
@@ -66,8 +68,8 @@ def why_defaults(rows, sim, dust, render) -> dict:
                 f"{_over_floor(dearer, floor)[k]:.1f}x" for k in above) + ")"
     if cheaper:
         worst = max(_over_floor(cheaper, floor).items(), key=lambda kv: kv[1])
-        text += (f"; {cheaper['value']:g} takes {_fewer(cheaper, d)} ({cheaper['ms']:.0f} ms) with no margin "
-                 f"under the stability bound ({SHORT[worst[0]]} {worst[1]:.1f}x the floor)")
+        text += (f"; {cheaper['value']:.3g}{named(cheaper)} takes {_fewer(cheaper, d)} ({cheaper['ms']:.0f} ms), "
+                 f"{SHORT[worst[0]]} {worst[1]:.1f}x the floor")
     out["dt_safety"] = text + "."
     soft = sorted((r for r in rows if r["knob"] == "stiffness_scale" and r["value"] < 1), key=lambda r: -r["value"])
     d = _find(rows, "stiffness_scale", default=True)
@@ -190,6 +192,7 @@ def plot(rows, sim, dust, path):
               ("hull_samples", "rendering: hull samples per diagonal", image),
               ("slices", "rendering: slice count", image),
               ("contact_dt", "contacts: restitution error vs substep / the solver's own", contacts))
+    default_bound = next((r.get("bound") for r in rows if r["knob"] == "dt_safety" and r["default"]), None)
     for ax, (knob, title, curves) in zip(axes.ravel(), panels):
         sweep = sorted((r for r in rows if r["knob"] == knob and not r["reference"]), key=lambda r: r["ms"])
         for k, (label, value, floor_value) in enumerate(curves):
@@ -199,7 +202,8 @@ def plot(rows, sim, dust, path):
                 continue
             ax.loglog([p[0] for p in points], [p[1] for p in points], "o-", color=colour, label=label, ms=4)
             for x, y, r in points:
-                ax.annotate(f"{r['value']:g}", (x, y), fontsize=6, xytext=(3, 2), textcoords="offset points")
+                tag = f"{r['value']:.3g}" + (f" {r['bound']}" if r.get("bound", default_bound) != default_bound else "")
+                ax.annotate(tag, (x, y), fontsize=6, xytext=(3, 2), textcoords="offset points")
                 if r["default"]:
                     ax.plot([x], [y], "*", color=colour, ms=14, mec="k")
             if floor_value and floor_value > 0 and knob != "pressure_iterations":

@@ -9,10 +9,14 @@ and resident memory belongs to one configuration):
   the wall's material with unbreakable bonds, gravity and ground off, a small random velocity
   and spin. The largest dt whose total energy (kinetic + elastic) stays within STABLE_GROWTH x
   its initial value over TRIAL_SUBSTEPS substeps is bisected (geometrically) and compared with
-  the solver's bound World.dt_limit (bonds.stable_step of the Gershgorin frequency and damping
-  bounds; it must be safe, measured >= bound, and within 2x, measured <= 2 bound). Knobs:
+  the solver's bound World.dt_limit (ti_sim/step_bound.py: the bond network's spectral limit,
+  or Gershgorin's row sums with solver.step_bound = "gershgorin"; it must be safe, measured >=
+  bound, and within 2x, measured <= 2 bound). Knobs:
   Young's modulus x {0.1, 1, 10} times density x {0.1, 1, 10}, the bond damping ratio, the
   shear ratio.
+  Each case is also run at the spectral bound (ti_sim/step_bound.py, the exact linear limit),
+  and the undamped box at either bound and at 0.8 and 0.9 of the spectral one for 10,000
+  substeps gives the total energy's largest error there (`energy_errors`).
 - contact_dt: the same bisection for contact-only bodies (one sphere bouncing, a pile of 100),
   with energy (kinetic + elastic + gravity) allowed ENERGY_MARGIN above its start.
 - violent: the `wall` scene (as built for `render`: settled, crushing and dust on) hit at 1x,
@@ -46,8 +50,8 @@ from bench.stress_cases import (ENERGY_MARGIN, SOAK_FRAMES, SOAK_RESET_EVERY, SO
                                 STABLE_SPACING, VIOLENT, box_packing, cli_zero_thickness,
                                 case_zero_thickness_packing, soak, zero_thickness_meshes)
 from bench.stress_dt import (BISECT_ITERATIONS, BISECT_RANGE, CONFIRM_SUBSTEPS, STABLE_GROWTH,
-                             TRIAL_SUBSTEPS, contact_cases, measure_contact_dt, measure_stable_dt,
-                             stable_dt_cases)
+                             TRIAL_SUBSTEPS, contact_cases, energy_errors, measure_contact_dt,
+                             measure_stable_dt, stable_dt_cases)
 from bench.stress_report import plot, print_tables
 from ti_sim.config import ConfigError
 
@@ -71,8 +75,13 @@ def measure(args) -> dict:
             r.update(case=case, knob=knob, value=value)
             rows.append(r)
             note(f"bench stress: stable dt, {case}: measured {r['measured_over_limit']:.3f} x dt_limit "
-                 f"({r['dt_measured']:.3g} s vs {r['dt_limit']:.3g} s), {r['seconds']:.1f} s")
-        result = {"rows": rows}
+                 f"({r['dt_measured']:.3g} s vs {r['dt_limit']:.3g} s), {r['measured_over_spectral']:.4f} x the "
+                 f"spectral bound, {r['seconds']:.1f} s")
+        energy = energy_errors(packing)
+        for r in energy:
+            note(f"bench stress: energy error, {r['step_bound']} x {r['dt_safety']:g} ({r['dt']:.3g} s): "
+                 f"{r['energy_error']:.3%} over {r['substeps']:,} substeps, undamped")
+        result = {"rows": rows, "energy_errors": energy}
     elif name == "contact_dt":
         rows = []
         for case, count, restitution in contact_cases():
@@ -133,7 +142,7 @@ def run(args) -> int:
     frames = soak_frames(args)
     when = now()
     started = time.perf_counter()
-    rows, failures, sections = [], [], {}
+    rows, failures, sections, energy = [], [], {}, None
 
     note("bench stress: stable dt of the bonded network (15 materials, bisection) ...")
     result, seconds, error = run_worker("stable_dt", arch)
@@ -141,12 +150,13 @@ def run(args) -> int:
         failures.append(f"stable_dt: {error}")
     else:
         sections["stable_dt_s"] = seconds
+        energy = result["energy_errors"]
         for r in result["rows"]:
             ms = spread(r["ms_per_substep"])
             rows.append({"section": "stable_dt", "knob": r["knob"], "value": r["value"], "case": r["case"],
                          "ms": ms["median"], "ms_spread": [ms["min"], ms["max"]], "ms_unit": "per substep",
                          "error": r["measured_over_limit"],
-                         "error_measure": "largest stable dt measured / the solver's dt_limit = 2/omega_max "
+                         "error_measure": "largest stable dt measured / the solver's dt_limit "
                                           "(safe when >= 1, within 2x when <= 2)",
                          "passes": bool(r["safe"] and r["within_2x"]),
                          **{k: v for k, v in r.items() if k not in ("case", "knob", "value", "ms_per_substep")}})
@@ -236,7 +246,7 @@ def run(args) -> int:
 
     doc = {"suite": "stress", "machine": machine_name(), "arch": arch, "when": when,
            "revision": revision(), "rows": rows, "failures": failures,
-           "soak_samples": soak_doc["samples"] if soak_doc else None,
+           "soak_samples": soak_doc["samples"] if soak_doc else None, "energy_errors": energy,
            "seconds": {**sections, "total": time.perf_counter() - started},
            "method": {"energy_margin": ENERGY_MARGIN, "stable_growth": STABLE_GROWTH,
                       "trial_substeps": TRIAL_SUBSTEPS, "bisect_range_x_dt_limit": BISECT_RANGE,

@@ -108,6 +108,11 @@ def measure_stable_dt(changes, packing=None, iterations=BISECT_ITERATIONS, subst
         return ok
     started = time.perf_counter()
     lo, hi, trials = bisect_ratio(trial, *BISECT_RANGE, iterations)
+    # the bound itself, run rather than read off the bracket: a tight bound lies within the
+    # bracket's 0.1%, where lo may fall either side of 1
+    at_bound = trial(1.0)
+    spectral = world.model.step_limit_with("spectral")  # the exact linear limit, for comparison
+    at_spectral = trial(spectral / world.dt_limit)
     confirmed = None
     if confirm and lo > 0:
         confirmed, worst, _, _ = energy_trial(world, 0.99 * lo * world.dt_limit, v0, w0, CONFIRM_SUBSTEPS)
@@ -119,11 +124,47 @@ def measure_stable_dt(changes, packing=None, iterations=BISECT_ITERATIONS, subst
             "dt_measured": measured, "dt_bracket": [lo * world.dt_limit, hi * world.dt_limit],
             "measured_over_limit": lo, "measured_over_limit_bracket": [lo, hi],
             "measured_over_dt_max": measured / world.dt_max,
-            "safe": lo >= 1.0, "within_2x": lo <= 2.0, "dt_max_safe": measured >= world.dt_max,
+            "safe": bool(at_bound), "within_2x": lo <= 2.0, "dt_max_safe": measured >= world.dt_max,
+            "spectral_limit": spectral, "measured_over_spectral": measured / spectral,
+            "stable_at_spectral": bool(at_spectral),
             "omega_max": world.model.omega_max, "gamma_max": world.model.gamma_max,
             "confirmed_4x_longer_at_0.99": confirmed, "substeps_per_trial": substeps,
             "trials": [[round(f, 6), ok] for f, ok in trials],
             "ms_per_substep": ms, "seconds": time.perf_counter() - started}
+
+
+ENERGY_SUBSTEPS = 10_000
+ENERGY_STEPS = (("gershgorin", 1.0), ("spectral", 0.8), ("spectral", 0.9), ("spectral", 1.0))
+"""(solver.step_bound, dt_safety) of the energy-error rows."""
+
+
+def energy_errors(packing=None, substeps=ENERGY_SUBSTEPS):
+    """The price of a step near the limit: the stable-dt box, undamped and unbreakable, from the
+    bisection's perturbation, run ENERGY_SUBSTEPS substeps at each of ENERGY_STEPS; per row the
+    largest |E / E0 - 1| (E = kinetic + elastic, sampled every CHECK_EVERY substeps). The
+    update conserves a modified energy, so E's error is a bounded oscillation, and it grows as
+    the step nears the limit of the fastest modes."""
+    packing = packing if packing is not None else box_packing(STABLE_BOX, STABLE_SPACING)
+    material = dataclasses.replace(SCENE.material, **UNBREAKABLE, bond_damping_ratio=0.0)
+    rows = []
+    for bound, safety in ENERGY_STEPS:
+        world = World(packing, material, SolverConfig(gravity=(0.0, 0.0, 0.0), ground=False,
+                                                      step_bound=bound, dt_safety=safety))
+        v0, w0 = perturbation(world.n_elements)
+        world.reset()
+        world.set_state(v=v0, w=w0)
+        dt = world.dt_max
+        world.substep(dt, 0.0, 0.0)
+        s = world.stats()
+        e0, worst = s.kinetic_energy + s.elastic_energy, 0.0
+        for done in range(1, substeps, CHECK_EVERY):
+            for k in range(min(CHECK_EVERY, substeps - done)):
+                world.substep(dt, (done + k) * dt, 0.0)
+            s = world.stats()
+            worst = max(worst, abs((s.kinetic_energy + s.elastic_energy) / e0 - 1.0))
+        rows.append({"step_bound": bound, "dt_safety": safety, "dt": dt, "dt_limit": world.dt_limit,
+                     "energy_error": worst, "substeps": substeps})
+    return rows
 
 
 # ----------------------------------------------------------------------------- contacts

@@ -93,8 +93,8 @@ def test_spectral_step_is_the_exact_limit_of_the_update(changes):
 
 def test_worlds_take_the_bound_they_are_given(cpu):
     body = lattice((4, 2, 2), 0.05)
-    spectral = World(body, MaterialConfig(), SolverConfig())
-    gershgorin = World(body, MaterialConfig(), SolverConfig(step_bound="gershgorin"))
-    half = World(body, MaterialConfig(), SolverConfig(dt_safety=0.5))
-    assert spectral.dt_limit > gershgorin.dt_limit
+    spectral = World(body, MaterialConfig(), SolverConfig(step_bound="spectral"))
+    gershgorin = World(body, MaterialConfig(), SolverConfig())
+    half = World(body, MaterialConfig(), SolverConfig(step_bound="spectral", dt_safety=0.5))
+    assert spectral.dt_limit > gershgorin.dt_limit == gershgorin.dt_max
     assert half.dt_max == 0.5 * half.dt_limit == 0.5 * spectral.dt_limit

@@ -18,11 +18,11 @@ from ti_sim.config import SolverConfig
 from ti_sim.world import World
 
 
-def small_box_world(**material_changes):
+def small_box_world(step_bound="spectral", **material_changes):
     from scenes.wall import SCENE
     material = dataclasses.replace(SCENE.material, **cases.UNBREAKABLE, **material_changes)
     world = World(cases.box_packing(cases.STABLE_BOX, cases.STABLE_SPACING), material,
-                  SolverConfig(gravity=(0.0, 0.0, 0.0), ground=False))
+                  SolverConfig(gravity=(0.0, 0.0, 0.0), ground=False, step_bound=step_bound))
     return world
 
 
@@ -40,17 +40,26 @@ def describe(r):
     {"bond_damping_ratio": 0.2},
     {"bond_damping_ratio": 1.0},
 ], ids=["wall material", "E x10 rho x0.1", "E x0.1 rho x10", "bond damping 0.2", "bond damping 1"])
-def test_stable_dt_bound_is_safe_and_within_2x(cpu, changes):
-    """Energy stays bounded at the solver's bound dt_limit (safe) and blows up
-    at twice it (the bound is within 2x of the real limit), for several stiffness/mass ratios."""
+def test_stable_dt_bound_is_safe_and_tight(cpu, changes):
+    """Energy stays bounded at the solver's bound dt_limit (safe) and blows up 5% above it:
+    the spectral bound is the bonded box's real limit, for several stiffness/mass ratios and
+    bond damping (the box has no ground and no contacts, so the bond network is all there is)."""
     world = small_box_world(**changes)
     v0, w0 = cases.perturbation(world.n_elements)
     stable, ratio, done, _ = stress_dt.energy_trial(world, world.dt_limit, v0, w0)
     assert stable, (f"energy grew x{ratio:.3g} within {done} substeps at dt = dt_limit = "
                     f"{world.dt_limit:.3g} s: the solver's bound is not safe")
-    stable, ratio, done, _ = stress_dt.energy_trial(world, 2.0 * world.dt_limit, v0, w0)
+    stable, ratio, done, _ = stress_dt.energy_trial(world, 1.05 * world.dt_limit, v0, w0)
     assert not stable, (f"energy stayed within x{stress_dt.STABLE_GROWTH:g} for {done} substeps at "
-                        f"2 x dt_limit: the bound is more than 2x too cautious")
+                        f"1.05 x dt_limit: the bound is not the real limit")
+
+
+def test_gershgorin_bound_is_safe_and_within_2x(cpu):
+    """solver.step_bound = "gershgorin": safe at its bound, and unstable at twice it."""
+    world = small_box_world(step_bound="gershgorin")
+    v0, w0 = cases.perturbation(world.n_elements)
+    assert stress_dt.energy_trial(world, world.dt_limit, v0, w0)[0], "the Gershgorin bound is not safe"
+    assert not stress_dt.energy_trial(world, 2.0 * world.dt_limit, v0, w0)[0], "more than 2x cautious"
 
 
 # ----------------------------------------------------------------------------- violent inputs

@@ -139,11 +139,14 @@ class SolverConfig:
     fracture its aggregates differ from that run less than a 0.1 mm nudge of the ball changes
     them; 1.3 times the step (23% fewer substeps) moved the crushed dust mass by 100%, past the
     largest nudge's 71%."""
-    step_bound: str = "spectral"
-    """How the stable step bound is found (ti_sim/step_bound.py): "spectral", the bond network's
-    own stability limit, from a few Lanczos solves at build (0.1-1 s at a few thousand
-    elements, cached on disk); "gershgorin", row sums of the same matrices, no eigen solve,
-    1.4-1.7 times below the real limit."""
+    step_bound: str = "gershgorin"
+    """How the stable step bound is found (ti_sim/step_bound.py). "gershgorin": row sums of
+    the bond network's stiffness and damping, 1.4-1.7 times below the real limit. "spectral":
+    the network's exact linear limit, from a few Lanczos solves at build (0.2-1 s at a few
+    thousand elements, cached on disk): a 1.1-1.45 times larger step on the built-in scenes
+    (wall: 200 substeps a frame against 276), always stable, but it is not the default because
+    the update's energy error grows near the limit: on an undamped lattice the total energy
+    strays 2.1% over 10,000 substeps at it, against 0.4% at the Gershgorin step (bench stress)."""
     global_damping: float = 0.0
     """Velocity damping rate, 1/s (0 for physics; >0 only for dynamic relaxation to statics)."""
     sleep_speed: float = 1.0e-3

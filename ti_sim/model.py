@@ -190,6 +190,14 @@ class Model:
         """The solver's substep, s: solver.dt, or dt_safety times the bound."""
         self.contact_material = contact_material
 
+    def step_limit_with(self, method: str) -> float:
+        """The stable step bound, s, that solver.step_bound = `method` would give this packing,
+        bonds and contacts (bench accuracy runs both)."""
+        mass, inertia = self._mass_properties
+        bond_step = self._bond_network_step(self._bond_constants, self.contact_material) if method == "spectral" else None
+        return step_bound.step_limit(method, self.packing, self._bond_constants, mass, inertia, self.contact_material,
+                                     self.solver.ground, self._free, bond_step)[0]
+
     def set_material(self, material):
         """Another material of the same density on the same packing, without a recompile:
         bond stiffness, damping and limits, the stable step, and the run-time parameters (all

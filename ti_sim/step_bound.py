@@ -40,6 +40,13 @@ def stable_step(omega, gamma):
     return (np.sqrt(gamma * gamma + 4.0 * omega * omega) - gamma) / (omega * omega)
 
 
+def _root(a, b):
+    """Largest dt with dt^2 a + 2 dt b <= 4 (a, b >= 0): stable_step for omega^2 = a, gamma = b."""
+    if a <= 0.0:
+        return 2.0 / b if b > 0.0 else float("inf")
+    return float(stable_step(np.sqrt(a), b))
+
+
 def _ground_and_contacts(packing, mass, material, ground):
     """Per element: the ground's stiffness and damping over the mass (1/s^2, 1/s), and the
     contact row (ground and CONTACTS_IN_BOUND elements at the largest radius, with the
@@ -142,8 +149,10 @@ def bond_network_matrices(packing, bonds, mass, inertia, free, chunk=50_000):
 
 
 def _top(matrix, start):
-    """The largest eigenvalue of a symmetric matrix and its unit eigenvector (Lanczos from the
-    given start, so the bound is the same on every run)."""
+    """The largest eigenvalue of a symmetric positive semidefinite matrix and its unit
+    eigenvector (Lanczos from the given start, so the bound is the same on every run)."""
+    if not np.any(matrix.data):
+        return 0.0, start / np.linalg.norm(start)
     if matrix.shape[0] == 1:
         return float(matrix[0, 0]), np.ones(1)
     value, vector = eigsh(matrix, k=1, which="LA", v0=start, tol=1e-8)
@@ -166,10 +175,12 @@ def bond_network_step(stiffness, damping, ground_k, ground_c, iterations=12):
     on_translations = lambda g: sparse.diags(np.stack([g, g, g, 0 * g, 0 * g, 0 * g], 1).ravel())
     stiffness = (stiffness + on_translations(ground_k)).tocsr()
     damping = (damping + on_translations(ground_c)).tocsr()
-    start = np.ones(stiffness.shape[0])
+    start = np.random.default_rng(0).standard_normal(stiffness.shape[0])  # fixed, and in no null space
     lam_k, _ = _top(stiffness, start)
     lam_c, _ = _top(damping, start)
-    dt = float(stable_step(np.sqrt(lam_k), lam_c))  # Weyl: f(dt) <= dt^2 lam_k + 2 dt lam_c
+    dt = _root(lam_k, lam_c)  # Weyl: f(dt) <= dt^2 lam_k + 2 dt lam_c
+    if not np.isfinite(dt):
+        return dt, 0.0, 0.0
     best, mode = 0.0, (np.sqrt(lam_k), lam_c)
     for _ in range(iterations):
         value, vector = _top(dt * dt * stiffness + 2.0 * dt * damping, start)
@@ -178,7 +189,7 @@ def bond_network_step(stiffness, damping, ground_k, ground_c, iterations=12):
         a, b = float(vector @ (stiffness @ vector)), float(vector @ (damping @ vector))
         if certified > best:
             best, mode = certified, (np.sqrt(a), b)
-        above = float(stable_step(np.sqrt(a), b))  # the limit lies at or below this
+        above = _root(a, b)  # the limit lies at or below this
         if best >= (1.0 - SPECTRAL_TOLERANCE) * above:
             break
         dt = above
