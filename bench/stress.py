@@ -15,8 +15,9 @@ and resident memory belongs to one configuration):
   Young's modulus x {0.1, 1, 10} times density x {0.1, 1, 10}, the bond damping ratio, the
   shear ratio.
   Each case is also run at the spectral bound (ti_sim/step_bound.py, the exact linear limit),
-  and the undamped box at either bound and at 0.8 and 0.9 of the spectral one for 10,000
-  substeps gives the total energy's largest error there (`energy_errors`).
+  and the undamped box and the energy test's lattice at either bound and at 0.8 and 0.9 of the
+  spectral one for 10,000 substeps give the total energy's largest error there
+  (`energy_errors`).
 - contact_dt: the same bisection for contact-only bodies (one sphere bouncing, a pile of 100),
   with energy (kinetic + elastic + gravity) allowed ENERGY_MARGIN above its start.
 - violent: the `wall` scene (as built for `render`: settled, crushing and dust on) hit at 1x,
@@ -79,8 +80,9 @@ def measure(args) -> dict:
                  f"spectral bound, {r['seconds']:.1f} s")
         energy = energy_errors(packing)
         for r in energy:
-            note(f"bench stress: energy error, {r['step_bound']} x {r['dt_safety']:g} ({r['dt']:.3g} s): "
-                 f"{r['energy_error']:.3%} over {r['substeps']:,} substeps, undamped")
+            note(f"bench stress: energy error over {r['substeps']:,} substeps, undamped, {r['step_bound']} x "
+                 f"{r['dt_safety']:g}: box {r['box_energy_error']:.3%} ({r['box_dt']:.3g} s), energy test's lattice "
+                 f"{r['lattice_energy_error']:.3%} ({r['lattice_dt']:.3g} s)")
         result = {"rows": rows, "energy_errors": energy}
     elif name == "contact_dt":
         rows = []

@@ -13,8 +13,8 @@ import taichi as ti
 from bench.stress_cases import (ENERGY_MARGIN, STABLE_BOX, STABLE_SPACING, UNBREAKABLE, box_packing,
                                 mechanical_energy, perturbation, pile_positions)
 from scenes.wall import SCENE
-from ti_sim.config import SolverConfig
-from ti_sim.packing import loose_spheres
+from ti_sim.config import MaterialConfig, SolverConfig
+from ti_sim.packing import lattice, loose_spheres
 from ti_sim.world import World
 
 STABLE_GROWTH = 2.0        # a trial is stable when E(t) <= this x E(0) throughout
@@ -134,36 +134,63 @@ def measure_stable_dt(changes, packing=None, iterations=BISECT_ITERATIONS, subst
 
 
 ENERGY_SUBSTEPS = 10_000
+ENERGY_EVERY = 500
 ENERGY_STEPS = (("gershgorin", 1.0), ("spectral", 0.8), ("spectral", 0.9), ("spectral", 1.0))
 """(solver.step_bound, dt_safety) of the energy-error rows."""
+ENERGY_LATTICE = ((6, 5, 4), 0.05)
+"""(shape, spacing m) of the energy test's lattice."""
 
 
-def energy_errors(packing=None, substeps=ENERGY_SUBSTEPS):
-    """The price of a step near the limit: the stable-dt box, undamped and unbreakable, from the
-    bisection's perturbation, run ENERGY_SUBSTEPS substeps at each of ENERGY_STEPS; per row the
-    largest |E / E0 - 1| (E = kinetic + elastic, sampled every CHECK_EVERY substeps). The
-    update conserves a modified energy, so E's error is a bounded oscillation, and it grows as
-    the step nears the limit of the fastest modes."""
+def undamped_lattice(solver):
+    """The energy test's body (tests/test_physics.py): a 6 x 5 x 4 lattice of 5 cm cubes of the
+    default material, bonds undamped and unbreakable, moving in a smooth shear-and-spin field
+    plus a drift (strains ~1e-4, well below any break) with small random spins."""
+    shape, spacing = ENERGY_LATTICE
+    world = World(lattice(shape, spacing), MaterialConfig(bond_damping_ratio=0.0, **UNBREAKABLE), solver)
+    rel = world.read_state()["x"] - world.read_state()["x"].mean(0)
+    v = 0.01 * np.stack([rel[:, 1], -rel[:, 0] + rel[:, 2], 0.5 * rel[:, 1]], 1) / spacing
+    v += np.array([0.02, -0.01, 0.005])
+    w = np.random.default_rng(1).normal(0.0, 0.01, (len(rel), 3))
+    world.set_state(v=v.astype(np.float32), w=w.astype(np.float32))
+    return world
+
+
+def energy_error(world, substeps=ENERGY_SUBSTEPS, every=ENERGY_EVERY):
+    """Largest |E / E0 - 1| over `substeps` substeps of world.dt_max from the current state (E =
+    kinetic + elastic, E0 after the first substep, sampled every `every`). The update keeps a
+    modified energy, so this error is a bounded oscillation, largest in the fastest modes."""
+    dt = world.dt_max
+
+    def run(count):
+        for _ in range(count):
+            world.substep(dt, world.time, 0.0)
+            world.time += dt
+    run(1)
+    s = world.stats()
+    e0, worst = s.kinetic_energy + s.elastic_energy, 0.0
+    for done in range(1, substeps, every):
+        run(min(every, substeps - done))
+        s = world.stats()
+        worst = max(worst, abs((s.kinetic_energy + s.elastic_energy) / e0 - 1.0))
+    return worst
+
+
+def energy_errors(packing=None):
+    """The price of a step near the limit, at each of ENERGY_STEPS: `energy_error` of the
+    stable-dt box, undamped and unbreakable, from the bisection's perturbation (random
+    velocities and spins), and of the energy test's lattice (`undamped_lattice`)."""
     packing = packing if packing is not None else box_packing(STABLE_BOX, STABLE_SPACING)
     material = dataclasses.replace(SCENE.material, **UNBREAKABLE, bond_damping_ratio=0.0)
     rows = []
     for bound, safety in ENERGY_STEPS:
-        world = World(packing, material, SolverConfig(gravity=(0.0, 0.0, 0.0), ground=False,
-                                                      step_bound=bound, dt_safety=safety))
-        v0, w0 = perturbation(world.n_elements)
-        world.reset()
-        world.set_state(v=v0, w=w0)
-        dt = world.dt_max
-        world.substep(dt, 0.0, 0.0)
-        s = world.stats()
-        e0, worst = s.kinetic_energy + s.elastic_energy, 0.0
-        for done in range(1, substeps, CHECK_EVERY):
-            for k in range(min(CHECK_EVERY, substeps - done)):
-                world.substep(dt, (done + k) * dt, 0.0)
-            s = world.stats()
-            worst = max(worst, abs((s.kinetic_energy + s.elastic_energy) / e0 - 1.0))
-        rows.append({"step_bound": bound, "dt_safety": safety, "dt": dt, "dt_limit": world.dt_limit,
-                     "energy_error": worst, "substeps": substeps})
+        solver = SolverConfig(gravity=(0.0, 0.0, 0.0), ground=False, step_bound=bound, dt_safety=safety)
+        box = World(packing, material, solver)
+        v0, w0 = perturbation(box.n_elements)
+        box.set_state(v=v0, w=w0)
+        lattice_world = undamped_lattice(solver)
+        rows.append({"step_bound": bound, "dt_safety": safety, "substeps": ENERGY_SUBSTEPS,
+                     "box_dt": box.dt_max, "box_energy_error": energy_error(box),
+                     "lattice_dt": lattice_world.dt_max, "lattice_energy_error": energy_error(lattice_world)})
     return rows
 
 

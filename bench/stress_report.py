@@ -19,7 +19,7 @@ def print_tables(doc) -> None:
               f"stable = E within {method['stable_growth']:g}x of E(0) over {method['trial_substeps']} substeps")
         header = (f"{'case':<22} {'E/rho m2/s2':>11} {'zeta':>5} {'k_s/k_n':>7} {'dt_limit s':>10} "
                   f"{'measured s':>10} {'meas/limit':>10} {'meas/dt_max':>11} {'safe':>5} {'<=2x':>5} "
-                  f"{'confirm':>7} {'ms/substep [min, max]':>22}")
+                  f"{'confirm':>7} {'meas/spectral':>13} {'ms/substep [min, max]':>22}")
         print_header(header)
         for r in stable:
             lo, hi = r["ms_spread"]
@@ -28,8 +28,16 @@ def print_tables(doc) -> None:
                   f"{r['shear_ratio']:>7.3g} {r['dt_limit']:>10.4g} {r['dt_measured']:>10.4g} "
                   f"{r['measured_over_limit']:>10.3f} {r['measured_over_dt_max']:>11.3f} "
                   f"{'yes' if r['safe'] else 'NO':>5} {'yes' if r['within_2x'] else 'NO':>5} "
-                  f"{str(r['confirmed_4x_longer_at_0.99']):>7} {timing:>22}")
-        print("meas/limit: bracket width 0.1 %; confirm: stable for 4x the substeps at 0.99 of the measured dt.")
+                  f"{str(r['confirmed_4x_longer_at_0.99']):>7} {r['measured_over_spectral']:>13.4f} {timing:>22}")
+        print("meas/limit: bracket width 0.1 %; confirm: stable for 4x the substeps at 0.99 of the measured dt; "
+              "meas/spectral: against the spectral bound (solver.step_bound = \"spectral\", the exact linear limit).")
+    if doc.get("energy_errors"):
+        print(f"\nEnergy error of a step near the limit (undamped, largest |E/E0 - 1| over "
+              f"{doc['energy_errors'][0]['substeps']:,} substeps)")
+        print_header(f"{'step_bound':<12} {'dt_safety':>9} {'box dt s':>10} {'box':>8} {'lattice dt s':>12} {'lattice':>8}")
+        for r in doc["energy_errors"]:
+            print(f"{r['step_bound']:<12} {r['dt_safety']:>9g} {r['box_dt']:>10.4g} {r['box_energy_error']:>8.3%} "
+                  f"{r['lattice_dt']:>12.4g} {r['lattice_energy_error']:>8.3%}")
     contact = [r for r in rows if r["section"] == "contact_dt"]
     if contact:
         print(f"\nStable dt of contacts (unbonded r = 5 cm spheres of the wall's material dropped on the ground; "

@@ -58,20 +58,10 @@ def test_bar_axial_wave_speed(arch):
 
 
 def test_energy_drift_and_momentum_without_damping(arch):
-    spacing = 0.05
-    body = lattice((6, 5, 4), spacing)
-    material = MaterialConfig(bond_damping_ratio=0.0, **UNBREAKABLE)
-    world = World(body, material, FREE_SPACE)
-    x = world.read_state()["x"]
-    centre = x.mean(0)
-    rng = np.random.default_rng(1)
-    rel = x - centre
-    # smooth field (shear and spin) plus a drift; strains ~1e-4, well below any break
-    v = 0.01 * np.stack([rel[:, 1], -rel[:, 0] + rel[:, 2], 0.5 * rel[:, 1]], 1) / spacing
-    v += np.array([0.02, -0.01, 0.005])
-    w = rng.normal(0.0, 0.01, (len(x), 3))
-    world.set_state(v=v.astype(np.float32), w=w.astype(np.float32))
-    mass = material.density * spacing ** 3
+    from bench import stress_dt
+    world = stress_dt.undamped_lattice(FREE_SPACE)
+    spacing = stress_dt.ENERGY_LATTICE[1]
+    mass = MaterialConfig().density * spacing ** 3
     inertia = 0.4 * mass * (np.cbrt(3.0 / (4.0 * np.pi)) * spacing) ** 2
 
     def momenta():
@@ -81,15 +71,8 @@ def test_energy_drift_and_momentum_without_damping(arch):
             + inertia * s["w"].astype(np.float64).sum(0)
         return p, L
 
-    run(world, 1)
-    st = world.stats()
-    e0 = st.kinetic_energy + st.elastic_energy
     p0, l0 = momenta()
-    worst = 0.0
-    for _ in range(20):
-        run(world, 500)
-        st = world.stats()
-        worst = max(worst, abs(st.kinetic_energy + st.elastic_energy - e0) / e0)
+    worst = stress_dt.energy_error(world, 10_000)
     p1, l1 = momenta()
     print(f"energy drift {worst:.4%} over 10,000 substeps; momentum {p0} -> {p1}")
     assert worst < 0.005, f"total energy drifted by {worst:.3%} over 10,000 substeps (0.5% allowed)"

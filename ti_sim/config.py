@@ -145,8 +145,9 @@ class SolverConfig:
     the network's exact linear limit, from a few Lanczos solves at build (0.2-1 s at a few
     thousand elements, cached on disk): a 1.1-1.45 times larger step on the built-in scenes
     (wall: 200 substeps a frame against 276), always stable, but it is not the default because
-    the update's energy error grows near the limit: on an undamped lattice the total energy
-    strays 2.1% over 10,000 substeps at it, against 0.4% at the Gershgorin step (bench stress)."""
+    the update's energy error grows near the limit: undamped over 10,000 substeps, the energy
+    test's lattice strays 2.05% at it against 0.40% at the Gershgorin step, bench stress's box
+    13.8% against 4.5%."""
     global_damping: float = 0.0
     """Velocity damping rate, 1/s (0 for physics; >0 only for dynamic relaxation to statics)."""
     sleep_speed: float = 1.0e-3

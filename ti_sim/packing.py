@@ -478,6 +478,31 @@ def _jittered_grid(solid: _Solid, spacing: float, seed: int, jitter: float) -> n
     return grid[solid.contains(grid)]
 
 
+def lattice(shape, spacing, origin=(0.0, 0.0, 0.0)):
+    """Cubic cells of edge `spacing` on a (nx, ny, nz) grid, bonded face to face, as a packing:
+    face area spacing^2, polar moment of a square spacing^4 / 6, volume spacing^3 (closed-form
+    geometry for tests and benchmarks)."""
+    from types import SimpleNamespace
+    nx, ny, nz = shape
+    idx = np.arange(nx * ny * nz).reshape(shape)
+    grid = np.stack(np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij"), -1)
+    pos = (grid.reshape(-1, 3) * spacing + np.asarray(origin)).astype(np.float32)
+    pairs = []
+    for axis in range(3):
+        a = np.take(idx, range(shape[axis] - 1), axis=axis).ravel()
+        b = np.take(idx, range(1, shape[axis]), axis=axis).ravel()
+        pairs.append(np.stack([a, b], 1))
+    bonds = np.concatenate(pairs).astype(np.int32)
+    bonds = bonds[np.lexsort((bonds[:, 1], bonds[:, 0]))]
+    nb = len(bonds)
+    return SimpleNamespace(
+        positions=pos, radii=np.full(len(pos), 0.5 * spacing, np.float32),
+        volumes=np.full(len(pos), spacing ** 3), bonds=bonds,
+        bond_area=np.full(nb, spacing ** 2, np.float32),
+        bond_centroid=(0.5 * (pos[bonds[:, 0]] + pos[bonds[:, 1]])).astype(np.float32),
+        bond_polar_moment=np.full(nb, spacing ** 4 / 6.0, np.float32))
+
+
 def loose_spheres(positions, radius):
     """Unbonded elements of one radius (cells of the sphere's volume), as a packing: piles,
     collisions and other contact-only bodies."""
