@@ -18,10 +18,15 @@ os.environ.setdefault("TI_LOG_LEVEL", "error")  # before taichi is imported: no 
 from app import backend
 from app.backend import ARCHS, BackendError, default_arch, init_taichi
 from bench import SUITES
-from scenes import DEFAULT_SCENE, SCENES, get_scene
 from ti_render.output import FrameWriter, OutputError, check_image_path, check_writable
 from ti_sim.cache import written_atomically
 from ti_sim.config import CONTROL_MODES, ConfigError, SimulationError, replace
+
+try:
+    from scenes import DEFAULT_SCENE, SCENES, get_scene
+except ConfigError as err:  # a broken scenes/*.toml is read at import: one sentence, not a traceback
+    print(f"error: {err}", file=sys.stderr)
+    sys.exit(2)
 
 CAMERA_PRESETS = ("home", "front", "back", "side", "top")
 FALLBACK_FRAMES = 90

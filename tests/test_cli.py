@@ -502,6 +502,8 @@ def _bad_inputs():
                      id="toml-syntax"),
         pytest.param(["render", "--scene", "{tmp}/no_mesh.toml", "--frames", "1", "--out", out],
                      id="toml-no-mesh"),
+        pytest.param(["render", "--scene", "{tmp}/bad_step_bound.toml", "--frames", "1", "--out", out],
+                     id="toml-bad-step-bound"),
     ]
 
 
@@ -510,6 +512,7 @@ BAD_SCENE_FILES = {
     "wrong_type.toml": ('[mesh]\nfile = "torus.obj"\nelements = "many"\n', "mesh.elements"),
     "not_toml.toml": ("[mesh\nfile = torus.obj\n", "not valid TOML"),
     "no_mesh.toml": ('name = "x"\n[material]\ndensity = 2000.0\n', "[mesh]"),
+    "bad_step_bound.toml": ('[mesh]\nfile = "torus.obj"\n[solver]\nstep_bound = "eigen"\n', "solver.step_bound"),
 }
 
 

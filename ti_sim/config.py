@@ -119,7 +119,7 @@ def restitution_damping_ratio(restitution: float) -> float:
     return -log_e / math.sqrt(math.pi ** 2 + log_e ** 2)
 
 
-STEP_BOUNDS = ("spectral", "gershgorin")
+STEP_BOUNDS = ("gershgorin", "spectral")
 
 
 @dataclass(frozen=True)
@@ -132,13 +132,11 @@ class SolverConfig:
     """Substep, s. None: derived from the stiffest spring and lightest element
     (dt = dt_safety * the stable step bound). A value above the bound is refused."""
     dt_safety: float = 1.0
-    """Fraction of the stable step bound used when dt is derived, in (0, 1]. The bound (bonds'
-    and contacts' stiffness and damping, see step_bound) is conservative: bench stress measures the
-    real limit 1.4-2 times above it. On `wall` (bench accuracy) the default's impact stays
-    within 1.2e-5 m (1.2e-4 of the spacing, first order in dt) of a run at dt/8, and after
-    fracture its aggregates differ from that run less than a 0.1 mm nudge of the ball changes
-    them; 1.3 times the step (23% fewer substeps) moved the crushed dust mass by 100%, past the
-    largest nudge's 71%."""
+    """Fraction of the stable step bound used when dt is derived, in (0, 1]. On `wall` (bench
+    accuracy) the default's impact stays within 6.2e-5 m (6.2e-4 of the spacing, first order
+    in dt) of a run at dt/8; after fracture, paired over four 0.1 mm nudges of the ball, its
+    broken-bond curve lies 1.5 times the nudges' own spread from that run and the other
+    aggregates within it."""
     step_bound: str = "gershgorin"
     """How the stable step bound is found (ti_sim/step_bound.py). "gershgorin": row sums of
     the bond network's stiffness and damping, 1.4-1.7 times below the real limit. "spectral":
