@@ -265,7 +265,7 @@ def test_slowly_loaded_sleeper_wakes(cpu):
 def test_live_contact_changes_recompute_the_stable_step(cpu, bound):
     """set_parameters(restitution=..., youngs_modulus=...) changes the contact terms of the
     step bound at once (bonds as built). Gershgorin's row sums are a closed form, so the
-    substep is exactly theirs (a world built with the new restitution has it too); the spectral
+    substep is exactly theirs (and a world built with the new restitution has it); the spectral
     bound adds a stiffer or more damped ground by Weyl's inequality instead of solving again,
     so the substep is at most the exact limit for the new ground (it stays stable) and within
     10% of it. A fixed dt above the new bound is refused."""
@@ -286,6 +286,8 @@ def test_live_contact_changes_recompute_the_stable_step(cpu, bound):
             omega, gamma = step_bound.gershgorin_limits(body, consts, mass, inertia, contacts)
             exact = float(step_bound.stable_step(omega, gamma))
             assert world.dt_max == pytest.approx(exact, rel=1e-12), (change, world.dt_max, exact)
+            if "restitution" in change:  # a world built with this restitution has the same step
+                assert world.dt_max == World(body, contacts, solver).dt_max
         else:
             k, c = step_bound.bond_network_matrices(body, consts, mass, inertia, free)
             ground = step_bound.ground_terms(body, mass, contacts, True)
@@ -293,9 +295,6 @@ def test_live_contact_changes_recompute_the_stable_step(cpu, bound):
                         step_bound.contact_row_step(body, mass, contacts, True)[0])
             assert 0.9 * exact < world.dt_max <= exact, (change, world.dt_max, exact)
         assert world.dt_max < before, (change, world.dt_max, before)
-        if "restitution" in change:
-            rebuilt = World(body, contacts, solver).dt_max  # built with this restitution
-            assert world.dt_max == pytest.approx(rebuilt, rel=0.1 if bound == "spectral" else 1e-12)
         world.set_parameters()
         assert world.dt_max == before, "back to the built contacts, back to the built step"
     fixed = World(body, material, SolverConfig(dt=0.99 * before, step_bound=bound))
