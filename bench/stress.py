@@ -9,13 +9,13 @@ and resident memory belongs to one configuration):
   the wall's material with unbreakable bonds, gravity and ground off, a small random velocity
   and spin. The largest dt whose total energy (kinetic + elastic) stays within STABLE_GROWTH x
   its initial value over TRIAL_SUBSTEPS substeps is bisected (geometrically) and compared with
-  the solver's bound World.dt_limit (ti_sim/step_bound.py: the bond network's spectral limit,
-  or Gershgorin's row sums with solver.step_bound = "gershgorin"; it must be safe, measured >=
-  bound, and within 2x, measured <= 2 bound). Knobs:
+  the solver's bound World.dt_limit (ti_sim/step_bound.py: Gershgorin's row sums, the default
+  solver.step_bound; it must be safe, stable at the bound, and within 2x, measured <= 2
+  bound). Knobs:
   Young's modulus x {0.1, 1, 10} times density x {0.1, 1, 10}, the bond damping ratio, the
   shear ratio.
-  Each case is also run at the spectral bound (ti_sim/step_bound.py, the exact linear limit),
-  and the undamped box and the energy test's lattice at either bound and at 0.8 and 0.9 of the
+  Each case is also run at the spectral bound (the exact linear limit), where it must be
+  stable too, and the undamped box and the energy test's lattice at either bound and at 0.8 and 0.9 of the
   spectral one for 10,000 substeps give the total energy's largest error there
   (`energy_errors`).
 - contact_dt: the same bisection for contact-only bodies (one sphere bouncing, a pile of 100),
@@ -159,8 +159,8 @@ def run(args) -> int:
                          "ms": ms["median"], "ms_spread": [ms["min"], ms["max"]], "ms_unit": "per substep",
                          "error": r["measured_over_limit"],
                          "error_measure": "largest stable dt measured / the solver's dt_limit "
-                                          "(safe when >= 1, within 2x when <= 2)",
-                         "passes": bool(r["safe"] and r["within_2x"]),
+                                          "(safe when stable at 1, within 2x when <= 2)",
+                         "passes": bool(r["safe"] and r["within_2x"] and r["stable_at_spectral"]),
                          **{k: v for k, v in r.items() if k not in ("case", "knob", "value", "ms_per_substep")}})
 
     note("bench stress: stable dt of contacts (unbonded spheres) ...")
