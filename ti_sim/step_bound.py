@@ -8,13 +8,14 @@ per free element), the condition reads lambda_max(dt^2 K + 2 dt C) <= 4, and for
 positive semidefinite K and C that is the update's exact stability limit, not a bound on it.
 `solver.step_bound` says how it is applied:
 
+- "gershgorin" (the default): lambda_max bounded by row sums, with no eigen solve; 1.4-1.7
+  times below the real limit (bench stress).
 - "spectral": solved at build with a few Lanczos solves (scipy's eigsh) of the bond network
   as built, with every element pressing the ground. Breaking a bond removes positive
   semidefinite terms from K and C, so the step stays stable as the object breaks; a stiffer
   or more damped ground set later (the window's contact sliders) is added by Weyl's
-  inequality, without a new solve.
-- "gershgorin": lambda_max bounded by row sums, with no eigen solve; 1.4-1.7 times below the
-  real limit (bench stress).
+  inequality, without a new solve. Stable, but not the default: at the limit the fastest
+  modes' energy error is several times that at the Gershgorin step (bench stress).
 
 Either is then combined with the contact row: an element may instead press the ground and
 CONTACTS_IN_BOUND other elements at once (contacts come and go, so they are taken apart from
