@@ -140,8 +140,8 @@ class SolverConfig:
     step_bound: str = "gershgorin"
     """How the stable step bound is found (ti_sim/step_bound.py). "gershgorin": row sums of
     the bond network's stiffness and damping, 1.4-1.7 times below the real limit. "spectral":
-    the network's exact linear limit, from a few Lanczos solves at build (0.2-1 s at a few
-    thousand elements, cached on disk): a 1.1-1.45 times larger step on the built-in scenes
+    the network's exact linear limit, from a few Lanczos solves at build (0.9 s at 4k elements,
+    17 s at 64k, cached on disk): a 1.1-1.45 times larger step on the built-in scenes
     (wall: 200 substeps a frame against 276), always stable, but it is not the default because
     the update's energy error grows near the limit: undamped over 10,000 substeps, the energy
     test's lattice strays 2.05% at it against 0.40% at the Gershgorin step, bench stress's box

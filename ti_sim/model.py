@@ -155,8 +155,8 @@ class Model:
 
     def _bond_network_step(self, consts, material):
         """step_bound.step_limit's `bond_step` for these bonds on the ground of `material`: the
-        Lanczos solves take 0.2-1 s at a few thousand elements, so they are kept on disk by
-        their inputs."""
+        assembly and Lanczos solves take 0.9 s at 4k elements and 17 s at 64k, so they are kept
+        on disk by their inputs."""
         mass, inertia, free = *self._mass_properties, self._free
         ground_k, ground_c = (g[free] for g in step_bound.ground_terms(self.packing, mass, material,
                                                                         self.solver.ground))
