@@ -49,7 +49,24 @@ def dust_grid_for(config, packing):
     return DustGrid(config, lo, hi, closed=config.room)
 
 
-SETTLE_VERSION = 3  # 2: contacts with a tangential spring, softened to 10 substeps; 3: fast math off on the CPU
+SETTLE_VERSION = 3
+"""Bumped for a change outside ti_sim/ that alters a settle's bits (3: fast math off on the CPU,
+app/backend.py); changes inside it are in SOLVER_SOURCE."""
+
+
+def _solver_source_digest() -> str:
+    """SHA-256 of the solver's source files: a settled state cached by another tree of the code,
+    whose bits may differ, is not reused (its inputs alone would say it is the same)."""
+    import glob
+    import hashlib
+    digest = hashlib.sha256()
+    for path in sorted(glob.glob(os.path.join(os.path.dirname(os.path.abspath(__file__)), "*.py"))):
+        with open(path, "rb") as handle:
+            digest.update(handle.read())
+    return digest.hexdigest()
+
+
+SOLVER_SOURCE = _solver_source_digest()
 
 
 def settle_in_place(world, packing, anchored, duration):
@@ -58,7 +75,7 @@ def settle_in_place(world, packing, anchored, duration):
     # critical damping of a wave crossing the object once, which is its slowest elastic mode
     size = float(np.ptp(packing.positions, axis=0).max())
     damping_rate = 2.0 * np.pi * np.sqrt(m.youngs_modulus / m.density) / size
-    key = (SETTLE_VERSION, packing.positions, packing.bonds, packing.bond_area, anchored,
+    key = (SETTLE_VERSION, SOLVER_SOURCE, packing.positions, packing.bonds, packing.bond_area, anchored,
            repr(m), repr(world.solver), duration)
     state = cached(os.path.join(CACHE_DIR, "settle"), key,
                    lambda: world.settle(duration, damping_rate))
