@@ -3,7 +3,7 @@ import os
 
 import numpy as np
 
-from .cache import CACHE_DIR, cached
+from .cache import CACHE_DIR, SOLVER_SOURCE, cached
 from .config import ConfigError
 from .control import plan as plan_control
 from .packing import Packing, PackingError, pack_mesh
@@ -53,20 +53,6 @@ SETTLE_VERSION = 3
 """Bumped for a change outside ti_sim/ that alters a settle's bits (3: fast math off on the CPU,
 app/backend.py); changes inside it are in SOLVER_SOURCE."""
 
-
-def _solver_source_digest() -> str:
-    """SHA-256 of the solver's source files: a settled state cached by another tree of the code,
-    whose bits may differ, is not reused (its inputs alone would say it is the same)."""
-    import glob
-    import hashlib
-    digest = hashlib.sha256()
-    for path in sorted(glob.glob(os.path.join(os.path.dirname(os.path.abspath(__file__)), "*.py"))):
-        with open(path, "rb") as handle:
-            digest.update(handle.read())
-    return digest.hexdigest()
-
-
-SOLVER_SOURCE = _solver_source_digest()
 
 
 def settle_in_place(world, packing, anchored, duration):

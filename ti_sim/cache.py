@@ -19,6 +19,21 @@ CACHE_DIR = os.environ.get("TI_DESTRUCTION_CACHE",
 """Where precomputed packings, settled states and tables are kept, keyed by their inputs."""
 
 
+def _source_digest(folder: str) -> str:
+    hasher = hashlib.sha256()
+    for path in sorted(glob.glob(os.path.join(folder, "*.py"))):
+        with open(path, "rb") as handle:
+            hasher.update(handle.read())
+    return hasher.hexdigest()
+
+
+SOLVER_SOURCE = _source_digest(os.path.dirname(os.path.abspath(__file__)))
+"""SHA-256 of the solver's source files (ti_sim/*.py), part of the key of the settled states and
+the spectral stable steps: one cached by another tree of the code, whose bits may differ, is
+not reused, though its inputs alone would say it is the same. (Packings and contact tables,
+slower to build and plain numpy, carry version numbers instead.)"""
+
+
 def _feed(hasher, part) -> None:
     # Every part is tagged with its type so that e.g. b"1" and 1 and "1" hash differently.
     if isinstance(part, (bytes, bytearray, memoryview)):

@@ -36,7 +36,7 @@ import taichi as ti
 
 from . import bonds as bondlib
 from . import contacts, crushing, step_bound
-from .cache import CACHE_DIR, cached
+from .cache import CACHE_DIR, SOLVER_SOURCE, cached
 from .config import ConfigError
 from .fields import WORD, HostValues, write_fields
 
@@ -161,7 +161,7 @@ class Model:
         ground_k, ground_c = (g[free] for g in step_bound.ground_terms(self.packing, mass, material,
                                                                         self.solver.ground))
         names = ("pair", "stiffness", "damping", "attach_i", "attach_j")
-        key = ("bond network step", step_bound.SPECTRAL_VERSION, self.packing.positions, mass, inertia,
+        key = ("bond network step", SOLVER_SOURCE, self.packing.positions, mass, inertia,
                free, ground_k, ground_c, *(consts[name] for name in names))
 
         def solve():

@@ -32,8 +32,6 @@ a heap or an overlapping packing loads each element from several sides."""
 SPECTRAL_TOLERANCE = 1e-3
 """The spectral step is certified stable and within this fraction of the exact limit."""
 
-SPECTRAL_VERSION = 1  # the cache key's version of `bond_network_step`
-
 
 def stable_step(omega, gamma):
     """Largest dt for which symplectic Euler with explicit damping keeps a mode of frequency
