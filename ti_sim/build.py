@@ -54,7 +54,6 @@ SETTLE_VERSION = 3
 app/backend.py); changes inside it are in SOLVER_SOURCE."""
 
 
-
 def settle_in_place(world, packing, anchored, duration):
     """Start from static equilibrium under gravity (World.settle), cached by its inputs."""
     m = world.material
