@@ -147,7 +147,8 @@ def undamped_lattice(solver):
     plus a drift (strains ~1e-4, well below any break) with small random spins."""
     shape, spacing = ENERGY_LATTICE
     world = World(lattice(shape, spacing), MaterialConfig(bond_damping_ratio=0.0, **UNBREAKABLE), solver)
-    rel = world.read_state()["x"] - world.read_state()["x"].mean(0)
+    x = world.read_state()["x"]
+    rel = x - x.mean(0)
     v = 0.01 * np.stack([rel[:, 1], -rel[:, 0] + rel[:, 2], 0.5 * rel[:, 1]], 1) / spacing
     v += np.array([0.02, -0.01, 0.005])
     w = np.random.default_rng(1).normal(0.0, 0.01, (len(rel), 3))

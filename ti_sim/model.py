@@ -174,11 +174,8 @@ class Model:
     def _bound_step(self, contact_material):
         """omega_max, gamma_max, dt_limit and dt_max for the bonds as built and contacts of the
         material `contact_material` (its E and restitution)."""
-        mass, inertia = self._mass_properties
         solver = self.solver
-        limit, omega, gamma = step_bound.step_limit(solver.step_bound, self.packing, self._bond_constants, mass,
-                                                    inertia, contact_material, solver.ground, self._free,
-                                                    self._bond_step)
+        limit, omega, gamma = self._limit(solver.step_bound, contact_material)
         if solver.dt is not None and solver.dt > limit:
             raise ConfigError(f"solver.dt = {solver.dt:.3g} s is above the stable limit "
                               f"{limit:.3g} s of this material and packing; use at most "
@@ -190,13 +187,19 @@ class Model:
         """The solver's substep, s: solver.dt, or dt_safety times the bound."""
         self.contact_material = contact_material
 
+    def _limit(self, method, contact_material):
+        """step_bound.step_limit by `method` for the bonds as built and these contacts."""
+        mass, inertia = self._mass_properties
+        bond_step = None
+        if method == "spectral":
+            bond_step = self._bond_step or self._bond_network_step(self._bond_constants, self.material)
+        return step_bound.step_limit(method, self.packing, self._bond_constants, mass, inertia, contact_material,
+                                     self.solver.ground, self._free, bond_step)
+
     def step_limit_with(self, method: str) -> float:
         """The stable step bound, s, that solver.step_bound = `method` would give this packing,
         bonds and contacts (bench accuracy runs both)."""
-        mass, inertia = self._mass_properties
-        bond_step = self._bond_network_step(self._bond_constants, self.contact_material) if method == "spectral" else None
-        return step_bound.step_limit(method, self.packing, self._bond_constants, mass, inertia, self.contact_material,
-                                     self.solver.ground, self._free, bond_step)[0]
+        return self._limit(method, self.contact_material)[0]
 
     def set_material(self, material):
         """Another material of the same density on the same packing, without a recompile:

@@ -204,8 +204,8 @@ def step_limit(method, packing, bonds, mass, inertia, material, ground, free, bo
     if method == "gershgorin":
         omega, gamma = gershgorin_limits(packing, bonds, mass, inertia, material, ground)
         return float(stable_step(omega, gamma)), omega, gamma
-    ground_k, ground_c = ground_terms(packing, mass, material, ground)
-    limits = [contact_row_step(packing, mass, material, ground)]
+    ground_k, ground_c, contact, contact_damp = _ground_and_contacts(packing, mass, material, ground)
+    limits = [_contact_limit(contact, contact_damp)]
     dt_b, omega_b, gamma_b, solved_k, solved_c = bond_step
     if np.isfinite(dt_b):
         # a ground stiffer or more damped than solved for adds at most dt^2 g_k + 2 dt g_c
@@ -223,6 +223,10 @@ def contact_row_step(packing, mass, material, ground):
     """(dt, omega, gamma) of the contact row alone: the lightest element pressing the ground and
     CONTACTS_IN_BOUND elements of the largest radius."""
     _, _, contact, contact_damp = _ground_and_contacts(packing, mass, material, ground)
+    return _contact_limit(contact, contact_damp)
+
+
+def _contact_limit(contact, contact_damp):
     omega, gamma = float(np.sqrt(contact.max(initial=0.0))), float(contact_damp.max(initial=0.0))
     return float(stable_step(omega, gamma)), omega, gamma
 
