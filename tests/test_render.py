@@ -83,7 +83,7 @@ class Rig:
         w = self.world
         self.raster.render(self.camera, self.inputs.vertices, self.inputs.triangles, self.inputs.material,
                            self.inputs.n_triangles, w.state.proj_x, w.state.proj_radius, w.n_projectiles)
-        return self.raster.to_numpy_rgb8().astype(np.int32), int((self.raster.visibility.to_numpy() >= 0).sum())
+        return self.raster.to_numpy_rgb8().astype(np.int32), int((self.raster.visibility() >= 0).sum())
 
     def render_uncut(self):
         faces = np.asarray(self.mesh.faces)

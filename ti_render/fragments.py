@@ -79,6 +79,7 @@ class FragmentMesh:
                            piece_size=np.cbrt(packing.volumes))
             self.debris_drawn = ti.field(ti.i32, ())
             self.debris_tri_count = ti.field(ti.i32, ())
+            self.debris_slot = ti.field(ti.i32, debris.capacity)  # first triangle in the room, -1: not drawn
         write_fields(self, uploads, names=uploads)
         self.welds = weld.shape[1]
         self.update()
@@ -124,16 +125,27 @@ class FragmentMesh:
         pool = self.debris
         for t in range(self.n_triangles, self.capacity_triangles):
             self.triangle_material[t] = HIDDEN
+        for k in range(pool.live_count()):   # the triangles each piece needs, 0 when under a pixel
+            e = pool.parent[k]
+            pixels = pool.size[k] * focal_px / ti.max((pool.x[k] - eye).norm(), 1e-3)
+            self.debris_slot[k] = 0
+            if pixels >= 1.0:
+                self.debris_slot[k] = self.piece_first_triangle[e + 1] - self.piece_first_triangle[e]
         self.debris_drawn[None] = 0
         self.debris_tri_count[None] = 0
         ti.loop_config(serialize=True)  # pool order, so the same pieces are drawn every run
         for k in range(pool.live_count()):
-            e = pool.parent[k]
-            first_t, last_t = self.piece_first_triangle[e], self.piece_first_triangle[e + 1]
-            used = self.debris_tri_count[None]
-            depth = (pool.x[k] - eye).norm()
-            pixels = pool.size[k] * focal_px / ti.max(depth, 1e-3)
-            if pixels >= 1.0 and used + (last_t - first_t) <= self.debris_triangles:
+            need, used = self.debris_slot[k], self.debris_tri_count[None]
+            self.debris_slot[k] = -1
+            if need > 0 and used + need <= self.debris_triangles:
+                self.debris_slot[k] = used
+                self.debris_tri_count[None] = used + need
+                self.debris_drawn[None] += 1
+        for k in range(pool.live_count()):
+            used = self.debris_slot[k]
+            if used >= 0:
+                e = pool.parent[k]
+                first_t, last_t = self.piece_first_triangle[e], self.piece_first_triangle[e + 1]
                 scale = pool.size[k] / self.piece_size[e]
                 base_v = self.n_vertices + 3 * used
                 centre = self.model.rest_position[e]
@@ -145,5 +157,3 @@ class FragmentMesh:
                         self.vertices[vi] = pool.x[k] + quat_rotate(pool.q[k], scale * (p - centre))
                         self.triangles[slot][c] = vi
                     self.triangle_material[slot] = SURFACE if self.triangle_bond[t] == -1 else CRACK
-                self.debris_tri_count[None] = used + (last_t - first_t)
-                self.debris_drawn[None] += 1

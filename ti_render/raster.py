@@ -1,6 +1,6 @@
 """The camera's frame (Rasterizer): a visibility buffer of the triangles (drawn by
 triangles.TriangleRaster), analytic spheres, a ground plane, sky and PCF-filtered sun shadows,
-shaded and resolved to the image, in Taichi for ti.cpu and ti.vulkan (int32 atomics, float32)."""
+shaded and resolved to the image, in Taichi for ti.cpu and ti.vulkan (int32 and int64 atomics, float32)."""
 
 import numpy as np
 import taichi as ti
@@ -10,15 +10,16 @@ from ti_sim.fields import HostValues
 from .color import SrgbCodec, srgb_to_linear_host
 from .config import AMBIENT, SKY_HORIZON, SKY_ZENITH, SUN_DIRECTION, SUN_INTENSITY
 from .shadowmap import box_union, pcf_lit
-from .triangles import MODE_DEPTH, MODE_ID, MODE_SHADOW, ORIGIN_STRIDE, TILE, TriangleRaster, \
-    perspective_poly
+from .triangles import MODE_DEPTH, MODE_SHADOW, ORIGIN_STRIDE, TILE, TriangleRaster, perspective_poly
 
 INF_DEPTH = 1e30
-# Positive IEEE floats order like their bit patterns read as int32, so the
-# depth test can be an integer atomic_min (no float atomics needed).
+# Positive IEEE floats order like their bit patterns read as int32, so the depth test can be
+# an integer atomic_min (no float atomics needed). A camera sample keeps depth and triangle in
+# one int64, depth bits high and ID_LOW - id low: one atomic_min finds the nearest triangle
+# (at an exact tie the larger id, whatever the threads' order) in a single pass.
 INF_DEPTH_BITS = int(np.array([INF_DEPTH], dtype=np.float32).view(np.int32)[0])
-
-DEPTH_MATCH_ULPS = 16
+ID_LOW = (1 << 31) - 1
+NO_TRIANGLE = (INF_DEPTH_BITS << 32) | ID_LOW
 
 KIND_SKY, KIND_TRIANGLE, KIND_SPHERE, KIND_GROUND = 0, 1, 2, 3
 
@@ -56,8 +57,8 @@ class Rasterizer:
 
     Output: `image` (W,H) gamma-encoded RGB in [0,1], index [x, y] with y = 0
     at the bottom (GGUI layout); `depth` (W,H) linear view depth in metres,
-    INF_DEPTH for sky. `visibility` holds the triangle id per internal sample
-    (-1 where no triangle is nearest).
+    INF_DEPTH for sky. `nearest` holds each internal sample's nearest triangle, depth bits
+    and id packed (`visibility()`: the ids as numpy, -1 where no triangle is nearest).
     """
 
     def __init__(self, res=(640, 360), max_vertices=65536, max_triangles=131072,
@@ -79,10 +80,10 @@ class Rasterizer:
         self.image = ti.Vector.field(3, ti.f32, shape=(w, h))
         self.depth = ti.field(ti.f32, shape=(w, h))
         self._srgb = SrgbCodec()
-        self.visibility = ti.field(ti.i32, shape=(iw, ih))
-        self._depth_bits = ti.field(ti.i32, shape=(iw, ih))
-        self._radiance = ti.Vector.field(3, ti.f32, shape=(iw, ih))
-        self._sample_depth = ti.field(ti.f32, shape=(iw, ih))
+        self.nearest = ti.field(ti.i64, shape=(iw, ih))
+        if self.ssaa > 1:   # the samples, averaged by _resolve; at 1 _shade writes the image itself
+            self._radiance = ti.Vector.field(3, ti.f32, shape=(iw, ih))
+            self._sample_depth = ti.field(ti.f32, shape=(iw, ih))
         self._shadow_bits = ti.field(ti.i32, shape=(self.shadow_res, self.shadow_res))
         self._sphere_light = ti.Vector.field(4, ti.f32, shape=max(1, self.max_spheres))  # x, y, depth, r
         self._sphere_index = ti.field(ti.i32, shape=max(1, self.max_spheres))  # balls in use
@@ -229,16 +230,21 @@ class Rasterizer:
         if ti.static(mode == MODE_SHADOW):
             ti.atomic_min(self._shadow_bits[px, py], ti.bit_cast(w, ti.i32))
         else:
-            bits = ti.bit_cast(1.0 / w, ti.i32)
-            if ti.static(mode == MODE_DEPTH):
-                ti.atomic_min(self._depth_bits[px, py], bits)
-            else:
-                # The depth pass is a different kernel, and the compiler may
-                # evaluate the same expression with different rounding there
-                # (fused multiply-add, fast reciprocal), so match within a few
-                # ULPs. Ties: the larger id wins, independent of thread order.
-                if ti.abs(bits - self._depth_bits[px, py]) <= DEPTH_MATCH_ULPS:
-                    ti.atomic_max(self.visibility[px, py], t)
+            bits = ti.cast(ti.bit_cast(1.0 / w, ti.i32), ti.i64)
+            ti.atomic_min(self.nearest[px, py], (bits << 32) | (ID_LOW - t))
+
+    @ti.func
+    def _unpack(self, packed):
+        """(triangle id or -1, depth bits) of a `nearest` sample."""
+        bits = ti.cast(packed >> 32, ti.i32)
+        t = ID_LOW - ti.cast(packed & ID_LOW, ti.i32)
+        return ti.select(bits == INF_DEPTH_BITS, -1, t), bits
+
+    def visibility(self):
+        """(W, H) int32 numpy: the triangle id nearest at each internal sample, -1 where none."""
+        packed = self.nearest.to_numpy()
+        ids = ID_LOW - (packed & ID_LOW).astype(np.int32)
+        return np.where((packed >> 32) == INF_DEPTH_BITS, -1, ids).astype(np.int32)
 
     # ------------------------------------------------------------------ kernels
     @ti.kernel
@@ -251,9 +257,8 @@ class Rasterizer:
         self._cam_tan[None] = ti.Vector([tan_x, tan_y])
         self._cam_near[None] = near
         self._triangles.drawn[None] = 0
-        for x, y in self._depth_bits:
-            self._depth_bits[x, y] = INF_DEPTH_BITS
-            self.visibility[x, y] = -1
+        for x, y in self.nearest:
+            self.nearest[x, y] = ti.i64(NO_TRIANGLE)
 
     @ti.kernel
     def _clear_shadow_with_spheres(self, sphere_center: ti.template(), sphere_radius: ti.template(),
@@ -341,7 +346,7 @@ class Rasterizer:
     @ti.kernel
     def _shade(self, vertices: ti.template(), triangles: ti.template(), tri_material: ti.template(),
                sphere_center: ti.template(), spot: ti.template()):
-        for px, py in self._radiance:
+        for px, py in self.nearest:
             eye = self._cam_eye[None]
             forward = self._cam_forward[None]
             tan = self._cam_tan[None]
@@ -355,10 +360,10 @@ class Rasterizer:
 
             kind = KIND_SKY
             best_z = INF_DEPTH
-            t_id = self.visibility[px, py]
+            t_id, depth_bits = self._unpack(self.nearest[px, py])
             if t_id >= 0:
                 kind = KIND_TRIANGLE
-                best_z = ti.bit_cast(self._depth_bits[px, py], ti.f32)
+                best_z = ti.bit_cast(depth_bits, ti.f32)
             sphere_hit = -1
             for k in range(self._spheres_used[None]):
                 s = self._sphere_index[k]
@@ -413,8 +418,12 @@ class Rasterizer:
                 color = albedo * (direct + ambient)
                 haze = 1.0 - ti.exp(-HAZE_DENSITY * best_z * ray_len)
                 color = color + (self._sky_horizon[None] - color) * haze
-            self._radiance[px, py] = color
-            self._sample_depth[px, py] = best_z
+            if ti.static(self.ssaa == 1):
+                self.image[px, py] = self._srgb.encode(color)
+                self.depth[px, py] = best_z
+            else:
+                self._radiance[px, py] = color
+                self._sample_depth[px, py] = best_z
 
     @ti.kernel
     def _resolve(self):
@@ -447,18 +456,12 @@ class Rasterizer:
         self._clear_shadow_with_spheres(sphere_center, sphere_radius, n_spheres)
         passes = self._triangles
         passes.rasterize(self, vertices, triangles, tri_material, n_triangles, MODE_SHADOW)
-
-        single_round = passes.rasterize(self, vertices, triangles, tri_material, n_triangles,
-                                        MODE_DEPTH)
-        if single_round:
-            # The queue still holds exactly the depth pass's items: same coverage.
-            passes.raster(self, MODE_ID)
-        else:
-            passes.rasterize(self, vertices, triangles, tri_material, n_triangles, MODE_ID)
+        passes.rasterize(self, vertices, triangles, tri_material, n_triangles, MODE_DEPTH)
 
         self._shade(vertices, triangles, tri_material, sphere_center,
                     0 if spotlight is None else spotlight)
-        self._resolve()
+        if self.ssaa > 1:
+            self._resolve()
 
     def to_numpy_rgb8(self):
         """(H, W, 3) uint8, top row first (imageio/PIL layout): `image` rounded to 8 bits in

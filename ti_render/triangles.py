@@ -1,5 +1,5 @@
-"""The one triangle rasterizer of every depth and id pass (TriangleRaster): the camera's depth and
-triangle ids and the key light's shadow map (raster.Rasterizer) and a spotlight's shadow map
+"""The one triangle rasterizer of every depth pass (TriangleRaster): the camera's nearest depth
+and triangle id and the key light's shadow map (raster.Rasterizer) and a spotlight's shadow map
 (spotlight.Spotlight), with near-plane clipping for perspective views (perspective_poly)."""
 
 import taichi as ti
@@ -13,8 +13,7 @@ TILE = 8
 ORIGIN_STRIDE = 65536
 
 MODE_SHADOW = 0  # orthographic light-space depth into the key light's shadow map
-MODE_DEPTH = 1   # camera depth via atomic_min
-MODE_ID = 2      # triangle id where depth equals the stored minimum
+MODE_DEPTH = 1   # the camera's nearest (depth, triangle id) via one 64-bit atomic_min
 MODE_SPOT = 3    # perspective light depth into a Spotlight's shadow map, both windings
 
 
@@ -150,22 +149,18 @@ class TriangleRaster:
 
     def rasterize(self, target, vertices, triangles, tri_material, n_triangles, mode, retry=True):
         """Bin + raster the triangles with material != 0 among the first n_triangles, in
-        rounds until every one fit in the work queue (retry), or in one round. Returns True
-        when one round held them all (the queue can then be reused: raster(target, mode))."""
+        rounds until every one fit in the work queue (retry), or in one round."""
         n_candidates = n_triangles
         first_round = 1
         while n_candidates > 0:
             self._bin(target, vertices, triangles, tri_material, n_candidates, first_round, mode)
             self.raster(target, mode)
             deferred = int(self.skipped[None])
-            if deferred == 0:
-                return first_round == 1
-            if not retry:
-                return False
+            if deferred == 0 or not retry:
+                return
             self._take_deferred(deferred)
             n_candidates = deferred
             first_round = 0
-        return True
 
     @ti.func
     def _setup(self, target: ti.template(), vertices, triangles, t, mode: ti.template()):

@@ -210,9 +210,9 @@ class VolumeRenderer:
         return (1.0 - g * g) / (denom * ti.sqrt(denom))  # 4 pi * HG
 
     @ti.func
-    def _source(self, p, cos_theta, d, spot: ti.template()):
-        """In-scattered radiance per unit opacity at p (linear RGB); d = unit view ray."""
-        phase = self._phase(cos_theta)
+    def _source(self, p, phase, d, spot: ti.template()):
+        """In-scattered radiance per unit opacity at p (linear RGB); d = unit view ray, phase =
+        the key light's phase function along it (one value per ray)."""
         c = ti.static(self.config.dust_color)
         col = vec3(c[0], c[1], c[2])
         lit = ti.static(self.config.light_intensity) * self._light_at(p) * phase \
@@ -306,7 +306,7 @@ class VolumeRenderer:
         T = 1.0
         L = vec3(0.0)
         count = 0
-        cos_theta = d.dot(l)
+        phase = self._phase(d.dot(l))
         p = eye + d * (t_enter + 1e-5 * bw)
         cell = ti.math.clamp(ti.cast(ti.floor((p - self._lower()) / bw), i32), 0, nb - 1)
         step = ivec3(0)
@@ -345,7 +345,7 @@ class VolumeRenderer:
                         count += 1
                         if rho > 0.0:
                             a_ = 1.0 - ti.exp(-sig * rho * ds)
-                            L += T * a_ * self._source(q, cos_theta, d, spot)
+                            L += T * a_ * self._source(q, phase, d, spot)
                             T *= 1.0 - a_
                         k += 1
                 run_start = -1.0
@@ -465,7 +465,7 @@ class VolumeRenderer:
         for px, py in self.transmittance:
             d, ray_len = self._ray(px, py, fwd, right, up, tan_x, tan_y)
             ray = d * ray_len
-            cos_theta = d.dot(l)
+            phase = self._phase(d.dot(l))
             zo = depth[px, py]
             T = 1.0
             L = vec3(0.0)
@@ -481,7 +481,7 @@ class VolumeRenderer:
                         rho = self._density(q)
                         if rho > 0.0:
                             a_ = 1.0 - ti.exp(-sig * rho * dz * ray_len)
-                            L = L * (1.0 - a_) + a_ * self._source(q, cos_theta, d, spot)
+                            L = L * (1.0 - a_) + a_ * self._source(q, phase, d, spot)
                             T *= 1.0 - a_
             if count > 0:
                 self._count_marched(count)
