@@ -192,6 +192,14 @@ def test_light_sweep_matches_closed_form(arch, light):
     print(f"light {light}: (max, mean) error by stride {errors}")
     assert errors[default][0] < 0.02 and errors[default][1] < 0.002, errors
     assert errors[1][1] > errors[default][1] > errors[16][1], errors
+    if arch == "cpu":   # the CPU sweeps in one serial kernel; a GPU launches a kernel a slice
+        swept = vol.light_transmittance.to_numpy()
+        k = int(np.argmax(np.abs(l)))
+        step = 1 if l[k] > 0 else -1
+        vol.light_transmittance.fill(0.0)
+        for s in (range(grid.dims[k] - 1, -1, -1) if step > 0 else range(grid.dims[k])):
+            vol.key_light._light_slice(ti.math.vec3(*l.astype(np.float32)), k, s, step)
+        assert np.array_equal(vol.light_transmittance.to_numpy(), swept), "serial sweep != slice kernels"
 
 
 def test_downsampled_march_matches_full_and_keeps_silhouettes(cpu):

@@ -7,6 +7,8 @@ the density), so the pass costs O(cells * light_stride). VolumeRenderer reads
 import numpy as np
 import taichi as ti
 
+from ti_sim.dispatch import on_cpu
+
 f32, i32 = ti.f32, ti.i32
 vec3 = ti.types.vector(3, f32)
 ivec3 = ti.types.vector(3, i32)
@@ -48,11 +50,11 @@ class KeyLightSweep:
                     T += w
         return T, ti.static(self.config.density_scale) * rho
 
-    @ti.kernel
-    def _light_slice(self, l: vec3, k: ti.template(), s: i32, step: i32):
-        """Light transmittance of slice s (cells with index s along axis k): march m =
-        config.light_stride slices towards the light (ds = h / |l_k| per slice, trapezoid
-        rule on the density where the ray crosses each slice) and multiply by the
+    @ti.func
+    def _cell(self, l, k: ti.template(), s, step, i, j):
+        """Light transmittance of the cell at index s along axis k and (i, j) across it:
+        march m = config.light_stride slices towards the light (ds = h / |l_k| per slice,
+        trapezoid rule on the density where the ray crosses each slice) and multiply by the
         transmittance already swept at the slice where it stops. Light enters through the
         grid's faces with T = 1."""
         a1 = ti.static((k + 1) % 3)
@@ -60,30 +62,49 @@ class KeyLightSweep:
         m = ti.static(self.config.light_stride)
         lk = ti.abs(l[k])
         ds = ti.static(self.h) / lk
-        sig = ti.static(self.config.extinction)
-        for i, j in ti.ndrange(ti.static(self.dims[a1]), ti.static(self.dims[a2])):
-            c = ivec3(0)
-            c[k], c[a1], c[a2] = s, i, j
-            rho = ti.static(self.config.density_scale) * self.grid.density[c]
-            tau = 0.0
-            T_end = 1.0
-            for n in ti.static(range(1, m + 1)):
-                T_n, rho_n = self._slice_lerp(k, s + n * step, i + n * l[a1] / lk,
-                                              j + n * l[a2] / lk)
-                tau += 0.5 * (rho + rho_n) * ds
-                rho = rho_n
-                T_end = T_n
-            self.transmittance[c] = T_end * ti.exp(-sig * tau)
+        c = ivec3(0)
+        c[k], c[a1], c[a2] = s, i, j
+        rho = ti.static(self.config.density_scale) * self.grid.density[c]
+        tau = 0.0
+        T_end = 1.0
+        for n in ti.static(range(1, m + 1)):
+            T_n, rho_n = self._slice_lerp(k, s + n * step, i + n * l[a1] / lk, j + n * l[a2] / lk)
+            tau += 0.5 * (rho + rho_n) * ds
+            rho = rho_n
+            T_end = T_n
+        self.transmittance[c] = T_end * ti.exp(-ti.static(self.config.extinction) * tau)
+
+    @ti.kernel
+    def _light_slice(self, l: vec3, k: ti.template(), s: i32, step: i32):
+        """Slice s's cells, in parallel."""
+        for i, j in ti.ndrange(ti.static(self.dims[(k + 1) % 3]), ti.static(self.dims[(k + 2) % 3])):
+            self._cell(l, k, s, step, i, j)
+
+    @ti.kernel
+    def _light_sweep_serial(self, l: vec3, k: ti.template(), step: i32):
+        """Every slice, lit face first, in one serial loop: the same cells in the same order
+        as the slice kernels, so the same bits (fast math is off on the CPU)."""
+        n = ti.static(self.dims[k])
+        ti.loop_config(serialize=True)
+        for r in range(n):
+            s = ti.select(step > 0, n - 1 - r, r)
+            for i, j in ti.ndrange(ti.static(self.dims[(k + 1) % 3]), ti.static(self.dims[(k + 2) % 3])):
+                self._cell(l, k, s, step, i, j)
 
     def sweep(self, l):
         """Per-cell transmittance of the dust towards the key light: one sweep of slices
         along the light's dominant axis, from the lit face inwards, each slice from those
         already done (O(cells * light_stride), where marching from every cell to the
-        boundary would be O(cells * cells per side))."""
+        boundary would be O(cells * cells per side)). On the CPU the sweep is one serial
+        kernel: a launch from Python costs 45-90 us on two cores, more than a slice's cells
+        take (a parallel kernel per slice made the wall's sweep 2.8 ms, of which 0.7 was
+        work); a GPU launches a parallel kernel per slice."""
         k = int(np.argmax(np.abs(l)))
         step = 1 if l[k] > 0 else -1
-        n = self.dims[k]
-        order = range(n - 1, -1, -1) if step > 0 else range(n)
         lv = vec3(*l)
+        if on_cpu():
+            self._light_sweep_serial(lv, k, step)
+            return
+        order = range(self.dims[k] - 1, -1, -1) if step > 0 else range(self.dims[k])
         for s in order:
             self._light_slice(lv, k, s, step)
