@@ -219,11 +219,14 @@ class TriangleRaster:
                 t = self._deferred_in[k]
             if tri_material[t] != 0:
                 mask, poly, bbox = self._setup(target, vertices, triangles, t, mode)
-                for r in ti.static(range(6)):
-                    self._tri_poly[t, r] = ti.Vector([poly[r, 0], poly[r, 1], poly[r, 2]])
-                self._tri_mask[t] = mask
-                self._tri_bbox[t] = bbox
                 if mask != 0 and bbox[0] <= bbox[2] and bbox[1] <= bbox[3]:
+                    # only a triangle with items is read back, and only its drawn halves
+                    for half in ti.static(range(2)):
+                        if (mask >> half) & 1:
+                            for r in ti.static(range(3 * half, 3 * half + 3)):
+                                self._tri_poly[t, r] = ti.Vector([poly[r, 0], poly[r, 1], poly[r, 2]])
+                    self._tri_mask[t] = mask
+                    self._tri_bbox[t] = bbox
                     n_x = (bbox[2] - bbox[0]) // TILE + 1
                     n_y = (bbox[3] - bbox[1]) // TILE + 1
                     n = n_x * n_y

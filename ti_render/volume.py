@@ -117,6 +117,11 @@ def _inside(c, size):
 
 
 @ti.func
+def _in_rect(rect, px, py):
+    return rect[0] <= px <= rect[2] and rect[1] <= py <= rect[3]
+
+
+@ti.func
 def _ray_box(o, d, lo, hi):
     """Slab test; returns (t_near, t_far), empty when t_near >= t_far."""
     t0, t1 = -BIG, BIG
@@ -367,14 +372,45 @@ class VolumeRenderer:
         return T, L, count
 
     @ti.func
-    def _hull_span(self, eye, d, ray_len, z):
-        """[t_enter, t_exit] of the ray in the hull's box, clipped at opaque view depth z."""
+    def _hull_box(self):
+        """The hull's box (lower, upper corner), m: the non-empty bricks dilated by a cell."""
         B = ti.static(self.brick)
         h = ti.static(self.h)
-        lo_b = self.hull_lo[None]
-        hi_b = self.hull_hi[None]
-        box_lo = ti.max(self._lower() + (ti.cast(lo_b * B, f32) - 1.0) * h, self._lower())
-        box_hi = ti.min(self._lower() + (ti.cast((hi_b + 1) * B, f32) + 1.0) * h, self._upper())
+        box_lo = ti.max(self._lower() + (ti.cast(self.hull_lo[None] * B, f32) - 1.0) * h, self._lower())
+        box_hi = ti.min(self._lower() + (ti.cast((self.hull_hi[None] + 1) * B, f32) + 1.0) * h, self._upper())
+        return box_lo, box_hi
+
+    @ti.func
+    def _hull_rect(self, eye, fwd, right, up, tan_x, tan_y, margin):
+        """Pixel box (x0, y0, x1, y1), bounds included, outside which no pixel's ray meets the
+        hull's box, widened by `margin` pixels: the box of its projected corners, or the
+        whole image when a corner is not in front of the eye."""
+        box_lo, box_hi = self._hull_box()
+        W, H = ti.static(self.res[0]), ti.static(self.res[1])
+        lo_x, lo_y, hi_x, hi_y = 1e30, 1e30, -1e30, -1e30
+        behind = False
+        for k in ti.static(range(8)):
+            c = vec3(box_hi[0] if k & 1 else box_lo[0], box_hi[1] if k & 2 else box_lo[1],
+                     box_hi[2] if k & 4 else box_lo[2]) - eye
+            z = c.dot(fwd)
+            if z <= 1e-3:
+                behind = True
+            else:   # pixel i's centre is at screen coordinate (i + 0.5) / W * 2 - 1
+                x = (0.5 + 0.5 * c.dot(right) / (z * tan_x)) * W - 0.5
+                y = (0.5 + 0.5 * c.dot(up) / (z * tan_y)) * H - 0.5
+                lo_x, hi_x = ti.min(lo_x, x), ti.max(hi_x, x)
+                lo_y, hi_y = ti.min(lo_y, y), ti.max(hi_y, y)
+        rect = ti.Vector([0, 0, W - 1, H - 1])
+        if not behind:   # clamped in float first: a corner near the eye plane lies far off screen
+            rect = ti.Vector([ti.cast(ti.max(lo_x - margin, -1.0), i32), ti.cast(ti.max(lo_y - margin, -1.0), i32),
+                              ti.cast(ti.min(hi_x + margin, W + 1.0), i32),
+                              ti.cast(ti.min(hi_y + margin, H + 1.0), i32)])
+        return rect
+
+    @ti.func
+    def _hull_span(self, eye, d, ray_len, z):
+        """[t_enter, t_exit] of the ray in the hull's box, clipped at opaque view depth z."""
+        box_lo, box_hi = self._hull_box()
         t_enter, t_exit = _ray_box(eye, d, box_lo, box_hi)
         t_enter = ti.max(t_enter, 0.0)
         if z < 0.5 * INF_DEPTH:
@@ -418,11 +454,14 @@ class VolumeRenderer:
                 self._march_pixel(image, px, py, depth[px, py], d, ray_len, eye, l, target, jitter, frame, spot)
         else:   # ti_render/block_rays.py
             b = self.blocks
+            # Outside `rect` every ray, a pixel's or the four block rays' it would blend, misses
+            # the hull (the margin holds a block and round-off): no dust, nothing to test.
+            rect = self._hull_rect(eye, fwd, right, up, tan_x, tan_y, 2.0 * S + 2.0)
             for bx, by in b.depth:
                 b.depth[bx, by] = b.nearest_depth(depth, bx, by, INF_DEPTH)
             b.silhouette_count[None] = 0
             for px, py in self.transmittance:
-                if b.on_silhouette(depth, px, py):
+                if _in_rect(rect, px, py) and b.on_silhouette(depth, px, py):
                     b.silhouette[ti.atomic_add(b.silhouette_count[None], 1)] = ti.Vector([px, py])
             # one march per block and per silhouette pixel: one copy of the marcher in the
             # kernel, so it compiles once
@@ -447,7 +486,10 @@ class VolumeRenderer:
                     self.transmittance[x, y] = T
                     self.radiance[x, y] = L
             for px, py in self.transmittance:
-                if not b.on_silhouette(depth, px, py):
+                if not _in_rect(rect, px, py):
+                    self.transmittance[px, py] = 1.0
+                    self.radiance[px, py] = vec3(0.0)
+                elif not b.on_silhouette(depth, px, py):
                     T, L = b.blend(px, py)
                     self.transmittance[px, py] = T
                     self.radiance[px, py] = L
