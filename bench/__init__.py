@@ -9,6 +9,10 @@ module imports nothing heavy.
 import os
 import sys
 
+REFERENCE_DIVISOR = 8
+"""The reference run of bench accuracy and bench sim has no shortcut: the default substep over
+this, and sleeping off."""
+
 SUITES = ("sim", "dust", "debris", "volume", "control", "accuracy", "fracture", "realtime", "stress", "scenes", "export", "render")
 
 

@@ -10,10 +10,12 @@ scene's settled state with the scene's ball moved along its ballistic path to BA
 it touches the wall, so t = 0 is the impact; frames of 1/30 s run as the window and the renderer run them,
 Simulation.step_frame: the elements, then the dust grid once it holds dust):
 * knob `dt_safety` (SolverConfig.dt_safety, substep = dt_safety * World.dt_limit) against a
-  reference at the default substep / REFERENCE_DIVISOR; one row runs at the other stable step
-  bound (solver.step_bound "spectral" beside the default "gershgorin", given as its fraction
+  reference with no shortcut: the default substep / REFERENCE_DIVISOR and sleeping off; one
+  row runs at the other stable step bound (solver.step_bound "spectral" beside the default "gershgorin", given as its fraction
   of the default's: `bound` says which), the update's exact linear limit, so no row runs
   above it;
+* knob `sleep_speed` (SolverConfig.sleep_speed: an element slower than this for sleep_time is
+  not integrated until something wakes it; 0 turns sleeping off) at the default substep;
 * knob `stiffness_scale`: Young's modulus times s (bond and contact stiffness, bond damping
   times sqrt(s), the substep from the softer limit, the state settled again), against the same
   full-stiffness reference. A softer wall is another model: its error does not vanish with dt.
@@ -62,12 +64,12 @@ import numpy as np
 import taichi as ti
 
 from bench import dust as dust_bench
-from bench import ensure_taichi, machine_name, note
+from bench import REFERENCE_DIVISOR, ensure_taichi, machine_name, note
 from bench import volume as volume_bench
 from bench.accuracy_cases import (BALL_GAP, FRACTURE_MEASURES, FRAME_DT, ball_at_contact, bounce, bounce_world,
                                   density_l1,
                                   elastic_errors, fracture_errors, mass_l1, observed, position_rms,
-                                  relative_error, run_frames, stiffness_scaled, unbreakable)
+                                  relative_error, run_frames, sleep_speed, stiffness_scaled, unbreakable)
 from bench.accuracy_report import plot, print_table, why_defaults
 from bench.report import RESULTS, now, write_results
 from scenes import get_scene
@@ -77,8 +79,9 @@ from ti_sim.dust import DustGrid
 
 SCENE = "wall"
 DT_SAFETY = (1.0, 0.5, 0.25)
-REFERENCE_DIVISOR = 8
 STIFFNESS_SCALES = (1.0, 0.5, 0.25, 0.1)
+SLEEP_SPEEDS = (0.0, 1e-2)
+"""m/s, beside the scene's own: off, and ten times the default's (SolverConfig.sleep_speed)."""
 ELASTIC_FRAMES = 2
 FRACTURE_FRAMES = 15
 NUDGES = ((1e-4, 0.0, 0.0), (0.0, 1e-4, 0.0), (0.0, 0.0, 1e-4))
@@ -136,7 +139,8 @@ def simulation_rows(scene):
     run_frames(built, 2, ball)
     reference_dt = default_dt / REFERENCE_DIVISOR
     note(f"accuracy: reference at dt / {REFERENCE_DIVISOR} = {reference_dt:.3g} s ...")
-    ref_elastic, ref_fracture = elastic(reference_dt), fracture("reference", dt_max=reference_dt)
+    with sleep_speed(world, 0.0):
+        ref_elastic, ref_fracture = elastic(reference_dt), fracture("reference", dt_max=reference_dt)
     runs = {}
     other = "spectral" if world.solver.step_bound == "gershgorin" else "gershgorin"
     other_safety = world.model.step_limit_with(other) / world.dt_limit
@@ -149,10 +153,17 @@ def simulation_rows(scene):
     for nudge in NUDGES:
         nudged = dataclasses.replace(ball, position=tuple(np.add(ball.position, nudge)))
         run = fracture(f"chaos floor, ball nudged {nudge} m", nudged)
-        ref_run = fracture(f"chaos floor, reference, ball nudged {nudge} m", nudged, dt_max=reference_dt)
+        with sleep_speed(world, 0.0):
+            ref_run = fracture(f"chaos floor, reference, ball nudged {nudge} m", nudged, dt_max=reference_dt)
         floors.append(fracture_errors(run, default_fracture))
         reference_floors.append(fracture_errors(ref_run, ref_fracture))
         paired.append(fracture_errors(run, ref_run))
+    default_sleep = scene.solver.sleep_speed
+    runs[("sleep_speed", default_sleep)] = runs[("dt_safety", default_safety)]
+    for speed in SLEEP_SPEEDS:
+        if speed != default_sleep:
+            with sleep_speed(world, speed):
+                runs[("sleep_speed", speed)] = (elastic(), fracture(f"sleep_speed {speed:g}"))
     runs[("stiffness_scale", 1.0)] = runs[("dt_safety", default_safety)]
     for scale in STIFFNESS_SCALES:
         if scale == 1.0:
@@ -163,7 +174,7 @@ def simulation_rows(scene):
     rows = []
     spacing = scene.spacing
     for (knob, value), (el, fr) in runs.items():
-        default = value == (default_safety if knob == "dt_safety" else 1.0)
+        default = value == {"dt_safety": default_safety, "sleep_speed": default_sleep}.get(knob, 1.0)
         ms, spread = _spread(fr["ms"])
         errs = elastic_errors(el, ref_elastic, spacing)
         bound = other if knob == "dt_safety" and value == other_safety else world.solver.step_bound
@@ -185,7 +196,7 @@ def simulation_rows(scene):
              for k in FRACTURE_MEASURES}
     info = {"scene": scene.name, "elements": world.n_elements, "bonds": world.n_bonds,
             "spacing_m": spacing, "dt_limit_s": world.dt_limit, "default_dt_s": default_dt,
-            "default_dt_safety": default_safety, "youngs_modulus_pa": scene.material.youngs_modulus,
+            "default_dt_safety": default_safety, "default_sleep_speed": default_sleep, "youngs_modulus_pa": scene.material.youngs_modulus,
             "reference_dt_s": reference_dt, "ball": dataclasses.asdict(ball),
             "elastic_frames": ELASTIC_FRAMES, "fracture_frames": FRACTURE_FRAMES,
             "fracture_measures": FRACTURE_MEASURES, "chaos_floor": floor, "chaos_floor_runs": floors,

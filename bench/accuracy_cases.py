@@ -1,6 +1,6 @@
 """The measures and knobs of `bench accuracy` (bench/accuracy.py says what it sweeps), shared
 with tests/test_bench_accuracy.py: the error measures (positions, curves, fragment sizes, dust
-fields), the knobs applied to a built World (unbreakable bonds, scaled stiffness), the ball
+fields), the knobs applied to a built World (unbreakable bonds, sleep speed, scaled stiffness), the ball
 placed just before contact, the frame runner (Simulation.step_frame), and the isolated
 contact bounce (shared with tests/test_contacts.py).
 """
@@ -145,6 +145,7 @@ def observed(run) -> dict:
     size, elements = np.unique(np.asarray(run["fragment_sizes"]), return_counts=True)
     per_fragment = np.repeat(size, elements // size)  # a fragment of n elements appears n times
     return {"broken_bonds": run["broken"][-1], "elements_crushed": run["elements_crushed"],
+            "elements_asleep": run["elements_asleep"],
             "debris_mass_kg": run["debris_mass"], "dust_mass_kg": run["dust_mass"],
             "fragments": int(len(per_fragment)), "largest_fragment": int(per_fragment.max(initial=0)),
             "median_fragment_elements": weighted_median_size(per_fragment),
@@ -167,6 +168,21 @@ def unbreakable(world):
         world.model.limit.from_numpy(limits)
         if crush is not None:
             world.model.crush_threshold.from_numpy(crush)
+
+
+@contextlib.contextmanager
+def sleep_speed(world, speed: float):
+    """The world with SolverConfig.sleep_speed = `speed` (0: nothing falls asleep; every
+    reset wakes all), restored on exit; a run-time parameter, no recompilation. A world built
+    without sleeping cannot be given it."""
+    if speed > 0.0 and not world.sleeping:
+        raise ValueError("this world was built with sleep_speed 0: its sleep stage is compiled out")
+    before = world.model.parameters.values["sleep_speed"]
+    world.model.parameters.set(sleep_speed=float(speed))
+    try:
+        yield world
+    finally:
+        world.model.parameters.set(sleep_speed=before)
 
 
 @contextlib.contextmanager
@@ -248,7 +264,7 @@ def run_frames(sim, frames: int, ball=None, positions: bool = False, outcome: bo
             dust_mass=dust.mass_balance()["injected"] if dust is not None else stats.mass_dust,
             ball=state["proj_x"][0].astype(np.float64) if ball is not None else np.zeros(3),
             centre_of_mass=(state["x"] * mass[:, None]).sum(0) / mass.sum(),
-            elements_crushed=stats.elements_crushed)
+            elements_crushed=stats.elements_crushed, elements_asleep=stats.elements_asleep)
     return out
 
 

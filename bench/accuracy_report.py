@@ -12,7 +12,7 @@ def _find(rows, knob, value=None, default=None):
     return None
 
 
-CHEAPER_WHEN_LARGER = ("dt_safety", "stiffness_scale")
+CHEAPER_WHEN_LARGER = ("dt_safety", "sleep_speed", "stiffness_scale")
 
 
 def _neighbours(rows, knob):
@@ -71,6 +71,17 @@ def why_defaults(rows, sim, dust, render) -> dict:
         text += (f"; {cheaper['value']:.3g}{named(cheaper)} takes {_fewer(cheaper, d)} ({cheaper['ms']:.0f} ms), "
                  f"{SHORT[worst[0]]} {worst[1]:.1f}x the floor")
     out["dt_safety"] = text + "."
+    cheaper, d, dearer = _neighbours(rows, "sleep_speed")
+
+    def sleep_run(r):
+        worst = max(_over_floor(r, floor).items(), key=lambda kv: kv[1])
+        return (f"{r['ms']:.0f} ms per frame, {r['observed']['elements_asleep']} elements asleep at the end, "
+                f"largest aggregate error {SHORT[worst[0]]} {worst[1]:.1f}x the floor")
+    text = f"sleep_speed {d['value']:g} m/s: {sleep_run(d)}"
+    for other in (dearer, cheaper):
+        if other:
+            text += f"; {other['value']:g}{' (off)' if other['value'] == 0 else ''}: {sleep_run(other)}"
+    out["sleep_speed"] = text + "."
     soft = sorted((r for r in rows if r["knob"] == "stiffness_scale" and r["value"] < 1), key=lambda r: -r["value"])
     d = _find(rows, "stiffness_scale", default=True)
     if soft:
@@ -117,7 +128,7 @@ def print_table(rows, sim, dust, render):
     print(f"  (the reference's elements move {sim['reference_elastic_motion_m'][-1]:.3g} m RMS in the "
           f"{sim['elastic_frames']} elastic frames; spacing {sim['spacing_m']:g} m)")
     print(head)
-    for knob in ("dt_safety", "stiffness_scale"):
+    for knob in ("dt_safety", "sleep_speed", "stiffness_scale"):
         for r in sorted((r for r in rows if r["knob"] == knob), key=lambda r: -r["value"]):
             e = r.get("errors")
             mark = "*" if r["default"] else ("R" if r["reference"] else " ")
@@ -169,7 +180,6 @@ def print_table(rows, sim, dust, render):
 def plot(rows, sim, dust, path):
     plt = pyplot()
     fig, axes = plt.subplots(2, 4, figsize=(22, 10))
-    axes[-1, -1].axis("off")
     spacing, floor, rerun = sim["spacing_m"], sim["chaos_floor"], dust["reference_rerun"]
     sim_curves = (("elastic position RMS / spacing", lambda r: r["error"] / spacing, None),
                   ("broken-bond curve L1", lambda r: r["errors"]["broken_bonds_l1"], floor["broken_bonds_l1"]),
@@ -186,6 +196,7 @@ def plot(rows, sim, dust, path):
     contacts = tuple((f"{law} {pair}", lambda r, key=(law, pair): r["error"] if (r["law"], r["pair"]) == key else 0.0,
                       None) for law in ("linear", "hertz") for pair in ("sphere-ground", "sphere-sphere"))
     panels = (("dt_safety", "simulation: dt_safety (substep)", sim_curves),
+              ("sleep_speed", "simulation: sleep speed, m/s (0: off)", sim_curves),
               ("stiffness_scale", "simulation: stiffness scale (model change)", sim_curves),
               ("dust_resolution", "dust: grid resolution", dust_curves),
               ("pressure_iterations", "dust: pressure iterations", dust_curves),

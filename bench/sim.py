@@ -1,5 +1,6 @@
 """`python main.py bench sim`: solver cost per substep versus element count, megakernel
-against separate stage kernels, peak memory, and the time to the first frame of `wall`.
+against separate stage kernels and against the reference with no shortcut (REFERENCE_DIVISOR
+times smaller substeps, sleeping off), peak memory, and the time to the first frame of `wall`.
 
 The parent process only orchestrates: every configuration runs in a fresh subprocess
 (`python -m bench.sim scaling|startup ... --out PATH`, bench/worker.py) so that Taichi state is
@@ -10,8 +11,9 @@ Workload of one size N: the `wall` scene's box (height 2.5 m, thickness 0.3 m) w
 the jittered packing at the wall's spacing holds about N elements, the wall's material and
 solver, elements below the wall's anchor height kinematic, gravity on, and the wall's steel
 ball thrown at the centre from just in front of the face. Every timed batch starts from the
-same state (World.reset, then the throw) and runs the same substeps, so both variants time
-the same physics: the ball's impact (projectile and element contacts, bonds breaking).
+same state (World.reset, then the throw) and runs the same number of substeps, so the default
+and the separate kernels time the same physics (the same bits): the ball's impact (projectile
+and element contacts, bonds breaking); the reference covers the first eighth of that time.
 """
 import math
 import os
@@ -22,7 +24,7 @@ import tempfile
 import time
 
 from app.backend import resolve_arch
-from bench import machine_name, note
+from bench import REFERENCE_DIVISOR, machine_name, note
 from bench import worker as workers
 from bench.report import RESULTS, now, print_header, pyplot, revision, save_figure, spread, write_results
 from bench.worker import peak_rss_mb
@@ -102,18 +104,25 @@ def worker_scaling(size: int, arch: str, repeats: int, substeps: int) -> dict:
     aim = scene.projectiles[0]
     ball = Projectile(position=(0.0, aim.position[1], -(0.5 * thickness + aim.radius + BALL_GAP)),
                       velocity=aim.velocity, radius=aim.radius, density=aim.density)
-    steps = {"megakernel": world.substep, "separate": world.integrator.substep_separate}
+    # (step, substep, sleep speed): the default, its stages as separate kernels (same bits), and
+    # the reference with no shortcut (bench accuracy's: dt / REFERENCE_DIVISOR, sleeping off)
+    default_sleep = world.model.parameters.values["sleep_speed"]
+    steps = {"megakernel": (world.substep, dt, default_sleep),
+             "separate": (world.integrator.substep_separate, dt, default_sleep),
+             "reference": (world.substep, dt / REFERENCE_DIVISOR, 0.0)}
 
     def batch(variant, count):
+        step, step_dt, sleep = steps[variant]
+        world.model.parameters.set(sleep_speed=sleep)
         world.reset()
         world.throw(ball)
         ti.sync()
-        step, t = steps[variant], 0.0
+        t = 0.0
         cpu = time.process_time()
         start = time.perf_counter()
         for _ in range(count):
-            step(dt, t, 0.0)
-            t += dt
+            step(step_dt, t, 0.0)
+            t += step_dt
         ti.sync()
         elapsed = time.perf_counter() - start
         cpu = time.process_time() - cpu
@@ -150,7 +159,7 @@ def worker_scaling(size: int, arch: str, repeats: int, substeps: int) -> dict:
               "packing_s": packing_s, "world_s": world_s, "peak_rss_mb": peak_rss_mb(),
               "threads": ti.lang.impl.current_cfg().cpu_max_num_threads if arch == "cpu" else None,
               "load_average": [load_before, os.getloadavg()[0]], "variants": {}}
-    launches = {"megakernel": 1, "separate": len(Integrator.STAGES)}
+    launches = {"megakernel": 1, "separate": len(Integrator.STAGES), "reference": 1}
     for variant in steps:
         last = outcomes[variant][-1]
         result["variants"][variant] = {
@@ -160,8 +169,11 @@ def worker_scaling(size: int, arch: str, repeats: int, substeps: int) -> dict:
             "bonds_broken_per_batch": last["bonds_broken"], "ball_speed_after": last["ball_speed"],
             "grid_overflow": last["grid_overflow"], "finite": last["finite"],
             "neighbor_rebuilds_per_batch": last["rebuilds"],
+            "dt": steps[variant][1], "sleep_speed": steps[variant][2],
             "repeatable": len({o["fingerprint"] for o in outcomes[variant]}) == 1,
-            "matches_megakernel": all(o["fingerprint"] == reference for o in outcomes[variant])}
+            # the reference runs other physics (its own step): no match to ask of it
+            "matches_megakernel": (None if variant == "reference" else
+                                   all(o["fingerprint"] == reference for o in outcomes[variant]))}
     return result
 
 
@@ -302,11 +314,9 @@ def run(args) -> int:
             continue
         configs.append(result)
         m = {v: spread(d["ms_per_substep"]) for v, d in result["variants"].items()}
-        note(f"bench sim: {result['elements']} elements, {result['bonds']} bonds: megakernel "
-             f"{m['megakernel']['median']:.3f} ms [{m['megakernel']['min']:.3f}, {m['megakernel']['max']:.3f}], "
-             f"separate {m['separate']['median']:.3f} ms [{m['separate']['min']:.3f}, "
-             f"{m['separate']['max']:.3f}] per substep; peak RSS {result['peak_rss_mb']:.0f} MB; "
-             f"{wall:.1f} s")
+        note(f"bench sim: {result['elements']} elements, {result['bonds']} bonds: " + ", ".join(
+             f"{v} {m[v]['median']:.3f} ms [{m[v]['min']:.3f}, {m[v]['max']:.3f}]" for v in m)
+             + f" per substep; peak RSS {result['peak_rss_mb']:.0f} MB; {wall:.1f} s")
     note(f"bench sim: time to first frame of `wall`, {STARTUP_PAIRS} cold/warm pairs ...")
     startup = measure_startup(arch)
 
@@ -339,11 +349,12 @@ def make_rows(configs) -> list[dict]:
                 "elements": c["elements"], "bonds": c["bonds"], "variant": variant,
                 "ms_per_substep": s["median"], "ms_spread": [s["min"], s["max"]],
                 "element_substeps_per_s": c["elements"] / (s["median"] / 1e3),
-                # what users feel: simulated seconds per wall-clock second at the solver's step
-                "sim_s_per_s": c["dt"] / (s["median"] / 1e3),
+                # what users feel: simulated seconds per wall-clock second at the variant's step
+                "sim_s_per_s": d.get("dt", c["dt"]) / (s["median"] / 1e3),
                 "launches_per_substep": d["launches_per_substep"],
                 "peak_rss_mb": c["peak_rss_mb"], "requested_elements": c["requested"],
-                "box_m": c["box_m"], "dt": c["dt"], "ms_per_batch_substep": d["ms_per_substep"],
+                "box_m": c["box_m"], "dt": d.get("dt", c["dt"]), "sleep_speed": d.get("sleep_speed"),
+                "ms_per_batch_substep": d["ms_per_substep"],
                 "cpu_ms_per_substep": statistics.median(d["cpu_ms_per_substep"]),
                 "load_average": c["load_average"],
                 "compile_s": d["compile_s"], "packing_s": c["packing_s"], "world_s": c["world_s"],
@@ -405,7 +416,8 @@ def print_table(doc) -> None:
               f"{r['per_element_cpu_vs_ref']:>15.2f} "
               f"{max(r['load_average']):>5.1f}")
     print("ms/substep: wall-clock median of the batches, [min, max] over them; sim s/s: simulated "
-          "seconds per wall-clock second at the solver's step (1 is real time); CPU ms: process CPU "
+          "seconds per wall-clock second at the variant's step (1 is real time; the reference steps "
+          f"dt / {REFERENCE_DIVISOR} with sleeping off); CPU ms: process CPU "
           "time per substep (all threads); load: 1-minute load average around the timed batches.")
     for variant, s in doc["linearity"].items():
         print(f"linearity ({variant}): worst per-element cost {s['worst_deviation_from_reference']:+.0%} "
@@ -432,7 +444,7 @@ def print_table(doc) -> None:
 def plot(rows, path, machine) -> None:
     plt = pyplot()
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2))
-    for variant, marker in (("megakernel", "o"), ("separate", "s")):
+    for variant, marker in (("megakernel", "o"), ("separate", "s"), ("reference", "^")):
         mine = sorted((r for r in rows if r["variant"] == variant), key=lambda r: r["elements"])
         if not mine:
             continue

@@ -107,6 +107,10 @@ def test_knobs_match_a_rebuilt_world_and_restore(cpu):
         assert float(world.model.youngs_modulus[None]) == pytest.approx(soft.youngs_modulus, rel=1e-6)
     with cases.unbreakable(world):
         assert np.all(world.model.limit.to_numpy() >= 1e5 * saved["limit"])
+    sleep = world.model.parameters.values["sleep_speed"]
+    with cases.sleep_speed(world, 0.0):   # the reference's: nothing falls asleep
+        assert float(world.model.sleep_speed[None]) == 0.0
+    assert float(world.model.sleep_speed[None]) == pytest.approx(sleep, rel=1e-6) and sleep > 0.0
     for name, value in saved.items():
         assert np.array_equal(getattr(world.model, name).to_numpy(), value), f"{name} not restored"
     assert world.dt_max == dt_max and float(world.model.youngs_modulus[None]) == e and world.material is material
