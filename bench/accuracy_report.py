@@ -219,6 +219,9 @@ def plot(rows, sim, dust, path):
                     ax.plot([x], [y], "*", color=colour, ms=14, mec="k")
             if floor_value and floor_value > 0 and knob != "pressure_iterations":
                 ax.axhline(floor_value, color=colour, ls=":", lw=1)
+        times = [r["ms"] for r in sweep]
+        if max(times) < 1.5 * min(times):   # a narrow range: a log axis would only label its minor ticks
+            ax.set_xscale("linear")
         d = next(r for r in sweep if r["default"])
         ax.axvline(d["ms"], color="0.5", lw=0.8, ls="--")
         ax.annotate(f"default {d['value']:g}", (d["ms"], 1.0), xycoords=("data", "axes fraction"), fontsize=8,
