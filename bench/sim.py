@@ -304,7 +304,7 @@ def run(args) -> int:
     configs, failures = [], []
     measured_at = revision()
     for size in sizes:
-        note(f"bench sim: {size} elements: packing, compiling, {repeats} x 2 batches of "
+        note(f"bench sim: {size} elements: packing, compiling, {repeats} x 3 batches of "
              f"{SUBSTEPS_PER_BATCH} substeps ...")
         result, wall, error = run_worker(["scaling", "--arch", arch, "--size", str(size),
                                           "--repeats", str(repeats)])
@@ -330,7 +330,7 @@ def run(args) -> int:
                                   "wall's spacing and material, base below 0.1 m kinematic, gravity, "
                                   "the wall's ball thrown at the centre from 5 mm before the face; "
                                   "every batch starts from World.reset() and the same throw",
-                      "peak_rss_mb": "per subprocess, which runs both variants of its size",
+                      "peak_rss_mb": "per subprocess, which runs every variant of its size",
                       "reference_size": REFERENCE_SIZE, "linearity_target": LINEARITY_TARGET}}
     path = write_results("sim", doc)
     print_table(doc)
