@@ -11,9 +11,9 @@ it touches the wall, so t = 0 is the impact; frames of 1/30 s run as the window 
 Simulation.step_frame: the elements, then the dust grid once it holds dust):
 * knob `dt_safety` (SolverConfig.dt_safety, substep = dt_safety * World.dt_limit) against a
   reference with no shortcut: the default substep / REFERENCE_DIVISOR and sleeping off; one
-  row runs at the other stable step bound (solver.step_bound "spectral" beside the default "gershgorin", given as its fraction
-  of the default's: `bound` says which), the update's exact linear limit, so no row runs
-  above it;
+  row runs at the other stable step bound (solver.step_bound "spectral" beside the default
+  "gershgorin", given as its fraction of the default's: `bound` says which), the update's
+  exact linear limit, so no row runs above it;
 * knob `sleep_speed` (SolverConfig.sleep_speed: an element slower than this for sleep_time is
   not integrated until something wakes it; 0 turns sleeping off) at the default substep;
 * knob `stiffness_scale`: Young's modulus times s (bond and contact stiffness, bond damping
@@ -196,7 +196,8 @@ def simulation_rows(scene):
              for k in FRACTURE_MEASURES}
     info = {"scene": scene.name, "elements": world.n_elements, "bonds": world.n_bonds,
             "spacing_m": spacing, "dt_limit_s": world.dt_limit, "default_dt_s": default_dt,
-            "default_dt_safety": default_safety, "default_sleep_speed": default_sleep, "youngs_modulus_pa": scene.material.youngs_modulus,
+            "default_dt_safety": default_safety, "default_sleep_speed": default_sleep,
+            "youngs_modulus_pa": scene.material.youngs_modulus,
             "reference_dt_s": reference_dt, "ball": dataclasses.asdict(ball),
             "elastic_frames": ELASTIC_FRAMES, "fracture_frames": FRACTURE_FRAMES,
             "fracture_measures": FRACTURE_MEASURES, "chaos_floor": floor, "chaos_floor_runs": floors,
