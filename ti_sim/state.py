@@ -18,7 +18,7 @@ Fields (N elements, B bonds, P projectile slots; float32 unless said, SI units):
 | proj_x, proj_v | (P, 3) | projectile centre m, velocity m/s |
 | proj_radius, proj_mass, proj_active | (P,) | m, kg, i32 (inactive slots have radius 0) |
 | proj_in_use | () i32 | slots 0..proj_in_use-1 have held a projectile since the reset: the projectile loops stop there |
-| contact_partner, contact_slip, contact_count | (N, C, 2) i32, (N, C, 2, 3), (N, 2) i32 | each element's touching neighbours and the tangential spring's stretch toward each (m, j's contact point from i's), double-buffered: a substep reads half `contact_parity` and writes the other |
+| contact_partner, contact_slip, contact_count | (N, C, 2) i32, (N, C, 2, 3), (N, 2) i32 | each element's touching neighbours and the tangential spring's stretch toward each (m, j's contact point from i's), double-buffered: a substep flips `contact_parity`, then reads that half and writes the other |
 | contact_turn | (N, C, 2, 3) | the rolling spring's moment on the element in each of those contacts, N m (rolling_friction > 0) |
 | ground_slip, ground_turn | (N, 3) | the same against the ground |
 | proj_slip, proj_turn, proj_pair_force | (N, P, 3) | against each projectile; the force of that contact on the element this substep, N |
@@ -28,12 +28,20 @@ Fields (N elements, B bonds, P projectile slots; float32 unless said, SI units):
 
 Host-side clocks `time` (s) and `projectiles_used` travel with the snapshot.
 """
+import numpy as np
 import taichi as ti
 
 from . import bonds as bondlib
-from .fields import read_fields, write_fields
+from .fields import fields_of, read_fields, write_fields
 
 LOG_FIELDS = ("log_bond", "log_mode", "log_time", "log_position")
+CONTACT_FIELDS = ("contact_partner", "contact_slip", "contact_turn")
+"""The contact histories. A snapshot keeps only what the next substep reads: the first
+contact_count slots of the half it reads (1 - contact_parity, the one the last substep wrote),
+packed as 7 words a contact (`contacts`); the other half and the slots past the count are
+always written before they are read. The wall's snapshot after its impact: 2.49M words with
+both halves in full, of which these fields were 1.34M."""
+CONTACT_WORDS = 7   # partner, slip (3), turn (3)
 
 
 @ti.data_oriented
@@ -105,16 +113,50 @@ class State:
 
     def snapshot(self) -> dict:
         """A copy of the whole state on the host (numpy arrays, the break log up to its
-        count, and the clocks)."""
+        count, the contacts the next substep reads (CONTACT_FIELDS) and the clocks)."""
         logged = min(int(self.log_count[None]), self.log_capacity)
-        out = read_fields(self, dict.fromkeys(LOG_FIELDS, logged))
+        out = read_fields(self, dict.fromkeys(LOG_FIELDS, logged), names=self._plain_fields())
+        half, first = self._contact_rows(out)
+        out["contacts"] = np.empty(CONTACT_WORDS * int(first[-1]), np.int32)
+        self._copy_contacts(out["contacts"], first, half, True)
         out["time"], out["projectiles_used"] = self.time, self.projectiles_used
         return out
 
     def restore(self, snapshot: dict):
-        """Back to a `snapshot()` of this state, bit for bit."""
-        write_fields(self, snapshot)
+        """Back to a `snapshot()` of this state: the substeps after it are bit for bit those
+        of the run it was taken from."""
+        write_fields(self, snapshot, names=self._plain_fields())
+        half, first = self._contact_rows(snapshot)
+        self._copy_contacts(np.ascontiguousarray(snapshot["contacts"]), first, half, False)
         self.time, self.projectiles_used = snapshot["time"], snapshot["projectiles_used"]
+
+    def _plain_fields(self):
+        return tuple(name for name in fields_of(self) if name not in CONTACT_FIELDS)
+
+    @staticmethod
+    def _contact_rows(snapshot):
+        """(the half the next substep reads, each element's first packed contact and the end)."""
+        half = 1 - int(snapshot["contact_parity"])
+        first = np.zeros(len(snapshot["contact_count"]) + 1, np.int32)
+        np.cumsum(snapshot["contact_count"][:, half], out=first[1:])
+        return half, first
+
+    @ti.kernel
+    def _copy_contacts(self, words: ti.types.ndarray(dtype=ti.i32, ndim=1),
+                       first: ti.types.ndarray(dtype=ti.i32, ndim=1), half: ti.i32, pack: ti.template()):
+        for i in range(self.contact_count.shape[0]):
+            for k in range(first[i + 1] - first[i]):
+                at = CONTACT_WORDS * (first[i] + k)
+                if ti.static(pack):
+                    words[at] = self.contact_partner[i, k, half]
+                    for c in ti.static(range(3)):
+                        words[at + 1 + c] = ti.bit_cast(self.contact_slip[i, k, half][c], ti.i32)
+                        words[at + 4 + c] = ti.bit_cast(self.contact_turn[i, k, half][c], ti.i32)
+                else:
+                    self.contact_partner[i, k, half] = words[at]
+                    for c in ti.static(range(3)):
+                        self.contact_slip[i, k, half][c] = ti.bit_cast(words[at + 1 + c], ti.f32)
+                        self.contact_turn[i, k, half][c] = ti.bit_cast(words[at + 4 + c], ti.f32)
 
     @ti.func
     def clear(self):

@@ -17,10 +17,12 @@ import zipfile
 import numpy as np
 
 DEFAULT_BUDGET_MB = 2048
-"""Memory the window's timeline may hold (the wall: 8.4 MB a frame, 243 frames, 8 s at 30 fps)."""
-CACHE_VERSION = 3
+"""Memory the window's timeline may hold (the wall after its impact: 6.2 MB a frame, 332 frames,
+11 s at 30 fps)."""
+CACHE_VERSION = 4
 """2: the state holds proj_in_use (the projectile loops' bound); 3: the contacts' rolling springs
-(contact_turn, ground_turn, proj_turn)."""
+(contact_turn, ground_turn, proj_turn); 4: the contact histories packed, only the slots the next
+substep reads (state.CONTACT_FIELDS)."""
 SCALAR = "#"
 
 
