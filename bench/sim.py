@@ -350,10 +350,10 @@ def make_rows(configs) -> list[dict]:
                 "ms_per_substep": s["median"], "ms_spread": [s["min"], s["max"]],
                 "element_substeps_per_s": c["elements"] / (s["median"] / 1e3),
                 # what users feel: simulated seconds per wall-clock second at the variant's step
-                "sim_s_per_s": d.get("dt", c["dt"]) / (s["median"] / 1e3),
+                "sim_s_per_s": d["dt"] / (s["median"] / 1e3),
                 "launches_per_substep": d["launches_per_substep"],
                 "peak_rss_mb": c["peak_rss_mb"], "requested_elements": c["requested"],
-                "box_m": c["box_m"], "dt": d.get("dt", c["dt"]), "sleep_speed": d.get("sleep_speed"),
+                "box_m": c["box_m"], "dt": d["dt"], "sleep_speed": d["sleep_speed"],
                 "ms_per_batch_substep": d["ms_per_substep"],
                 "cpu_ms_per_substep": statistics.median(d["cpu_ms_per_substep"]),
                 "load_average": c["load_average"],

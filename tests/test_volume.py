@@ -194,11 +194,8 @@ def test_light_sweep_matches_closed_form(arch, light):
     assert errors[1][1] > errors[default][1] > errors[16][1], errors
     if arch == "cpu":   # the CPU sweeps in one serial kernel; a GPU launches a kernel a slice
         swept = vol.light_transmittance.to_numpy()
-        k = int(np.argmax(np.abs(l)))
-        step = 1 if l[k] > 0 else -1
         vol.light_transmittance.fill(0.0)
-        for s in (range(grid.dims[k] - 1, -1, -1) if step > 0 else range(grid.dims[k])):
-            vol.key_light._light_slice(ti.math.vec3(*l.astype(np.float32)), k, s, step)
+        vol.key_light.sweep(l.astype(np.float32), per_slice=True)
         assert np.array_equal(vol.light_transmittance.to_numpy(), swept), "serial sweep != slice kernels"
 
 

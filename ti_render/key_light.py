@@ -91,18 +91,21 @@ class KeyLightSweep:
             for i, j in ti.ndrange(ti.static(self.dims[(k + 1) % 3]), ti.static(self.dims[(k + 2) % 3])):
                 self._cell(l, k, s, step, i, j)
 
-    def sweep(self, l):
+    def sweep(self, l, per_slice: bool | None = None):
         """Per-cell transmittance of the dust towards the key light: one sweep of slices
         along the light's dominant axis, from the lit face inwards, each slice from those
         already done (O(cells * light_stride), where marching from every cell to the
         boundary would be O(cells * cells per side)). On the CPU the sweep is one serial
         kernel: a launch from Python costs 45-90 us on two cores, more than a slice's cells
         take (a parallel kernel per slice made the wall's sweep 2.8 ms, of which 0.7 was
-        work); a GPU launches a parallel kernel per slice."""
+        work); a GPU launches a parallel kernel per slice. per_slice: that choice made by
+        the caller (None: by the backend); both give the same bits."""
         k = int(np.argmax(np.abs(l)))
         step = 1 if l[k] > 0 else -1
         lv = vec3(*l)
-        if on_cpu():
+        if per_slice is None:
+            per_slice = not on_cpu()
+        if not per_slice:
             self._light_sweep_serial(lv, k, step)
             return
         order = range(self.dims[k] - 1, -1, -1) if step > 0 else range(self.dims[k])

@@ -110,12 +110,14 @@ class State:
         self.log_position = ti.Vector.field(3, f32, cap)
         self.time = 0.0
         self.projectiles_used = 0
+        self._plain_fields = tuple(name for name in fields_of(self) if name not in CONTACT_FIELDS)
+        """The fields a snapshot copies as they are (every one but CONTACT_FIELDS)."""
 
     def snapshot(self) -> dict:
         """A copy of the whole state on the host (numpy arrays, the break log up to its
         count, the contacts the next substep reads (CONTACT_FIELDS) and the clocks)."""
         logged = min(int(self.log_count[None]), self.log_capacity)
-        out = read_fields(self, dict.fromkeys(LOG_FIELDS, logged), names=self._plain_fields())
+        out = read_fields(self, dict.fromkeys(LOG_FIELDS, logged), names=self._plain_fields)
         half, first = self._contact_rows(out)
         out["contacts"] = np.empty(CONTACT_WORDS * int(first[-1]), np.int32)
         self._copy_contacts(out["contacts"], first, half, True)
@@ -125,13 +127,10 @@ class State:
     def restore(self, snapshot: dict):
         """Back to a `snapshot()` of this state: the substeps after it are bit for bit those
         of the run it was taken from."""
-        write_fields(self, snapshot, names=self._plain_fields())
+        write_fields(self, snapshot, names=self._plain_fields)
         half, first = self._contact_rows(snapshot)
         self._copy_contacts(np.ascontiguousarray(snapshot["contacts"]), first, half, False)
         self.time, self.projectiles_used = snapshot["time"], snapshot["projectiles_used"]
-
-    def _plain_fields(self):
-        return tuple(name for name in fields_of(self) if name not in CONTACT_FIELDS)
 
     @staticmethod
     def _contact_rows(snapshot):
