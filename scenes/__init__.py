@@ -1,5 +1,9 @@
 """Built-in scenes by name: the modules below, then every scenes/*.toml file (scenes/files.py).
-Keys 1..9 in the window follow this order. A path to a .toml file names a scene too."""
+Keys 1..9 in the window follow this order. A path to a .toml file names a scene too.
+
+A scene's mesh is made or read when a World is built from it, not on import (the modules import
+trimesh inside their mesh functions), so that a command's start, `--help` and a bad argument
+do not wait half a second for trimesh and the scipy it loads."""
 import glob
 import os
 

@@ -2,15 +2,19 @@
 
 A scene module builds a `Scene`; `ti_sim.build` turns it into a World and render pieces.
 """
+from __future__ import annotations
+
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
-import trimesh
 
 from ti_render.config import Lighting
 from ti_sim.config import (ControlConfig, CrushConfig, DustConfig, MaterialConfig, Projectile,
                            SolverConfig)
+
+if TYPE_CHECKING:  # the annotation only: a scene's mesh is made when a World is built
+    import trimesh
 
 FRAGMENT_ROLLING_FRICTION = 0.35
 """material.rolling_friction of the scenes' objects: how well a Voronoi cell of the jittered

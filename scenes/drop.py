@@ -1,12 +1,12 @@
 """`drop`: a tilted stone slab dropped from 2 m that breaks where it lands."""
 import numpy as np
-import trimesh
 
 from scenes.base import FRAGMENT_ROLLING_FRICTION, Scene
 from ti_sim.config import MaterialConfig
 
 
 def slab_mesh():
+    import trimesh
     slab = trimesh.creation.box(extents=(2.0, 0.3, 0.8))
     slab.apply_transform(trimesh.transformations.rotation_matrix(np.radians(25.0), (0, 0, 1)))
     slab.apply_transform(trimesh.transformations.rotation_matrix(np.radians(10.0), (1, 0, 0)))

@@ -23,6 +23,7 @@ Every key is checked: an unknown key, a wrong type or a bad value stops with one
 that names the file and the key.
 """
 import dataclasses
+import functools
 import os
 import tomllib
 
@@ -30,6 +31,7 @@ import numpy as np
 
 from scenes.asset import SIZE, load_mesh, place
 from scenes.base import Scene
+from ti_sim.cache import CACHE_DIR, cached
 from ti_sim.config import (ConfigError, ControlConfig, CrushConfig, DustConfig, MaterialConfig,
                            Projectile, SolverConfig)
 
@@ -99,14 +101,15 @@ def load_scene_file(path: str) -> Scene:
     mesh_doc = {k: _typed(where, f"mesh.{k}", v, MESH_KEYS[k]) for k, v in mesh_doc.items()}
     if "file" not in mesh_doc:
         raise ConfigError(f"{where}: mesh.file is required (a mesh trimesh reads).")
+    mesh_path, mesh_size = os.path.join(folder, mesh_doc["file"]), mesh_doc.get("size", SIZE)
     try:
-        placed = place(load_mesh(os.path.join(folder, mesh_doc["file"])), mesh_doc.get("size", SIZE))
+        volume, (lo, hi) = placed_extent(mesh_path, mesh_size)
     except ConfigError as err:
         raise ConfigError(f"{where}: {err}") from None
     if "spacing" in mesh_doc:
         spacing = mesh_doc["spacing"]
     else:
-        spacing = float(np.cbrt(placed.volume / mesh_doc.get("elements", 3000)))
+        spacing = float(np.cbrt(volume / mesh_doc.get("elements", 3000)))
     if not spacing > 0:
         raise ConfigError(f"{where}: mesh.spacing must be positive, got {spacing!r}.")
 
@@ -123,9 +126,8 @@ def load_scene_file(path: str) -> Scene:
 
     camera = doc.get("camera", {})
     _check_keys(where, "camera", camera, CAMERA_KEYS)
-    lo, hi = placed.bounds
     centre = 0.5 * (lo + hi)
-    size = float(np.ptp(placed.bounds, axis=0).max())
+    size = float((hi - lo).max())
     eye = camera.get("eye", [centre[0] + 1.4 * size, hi[1] * 0.8 + 0.6 * size, lo[2] - 2.2 * size])
     target = camera.get("target", list(centre))
     for key, vec in (("camera.eye", eye), ("camera.target", target)):
@@ -136,6 +138,34 @@ def load_scene_file(path: str) -> Scene:
 
     name = top.pop("name", os.path.splitext(os.path.basename(path))[0])
     return Scene(name=name, summary=top.pop("summary", f"scene file {os.path.basename(path)}"),
-                 mesh=placed.copy, spacing=float(spacing), projectiles=projectiles,
+                 mesh=functools.partial(placed_mesh, mesh_path, mesh_size), spacing=float(spacing),
+                 projectiles=projectiles,
                  camera_eye=tuple(map(float, eye)), camera_target=tuple(map(float, target)),
                  camera_fov=fov, **configs, **top)
+
+
+@functools.lru_cache(maxsize=8)
+def _placed(path: str, size: float):
+    return place(load_mesh(path), size)
+
+
+def placed_mesh(path: str, size: float):
+    """The mesh in `path` placed with its largest side `size` m (a copy: callers may move it)."""
+    return _placed(path, size).copy()
+
+
+def placed_extent(path: str, size: float):
+    """(volume m^3, (lo, hi) bounds m) of placed_mesh(path, size), kept in the cache by the
+    file's bytes: listing the scenes, or any command's start, then reads no mesh (trimesh and
+    the scipy it loads are half a second of a start). ConfigError as load_mesh's."""
+    try:
+        with open(path, "rb") as handle:
+            key = ("placed mesh extent", 1, handle.read(), float(size))
+    except OSError:
+        key = None  # not cached: load_mesh names what is wrong with the path
+
+    def measure():
+        mesh = _placed(path, size)
+        return {"volume": np.array(mesh.volume), "bounds": np.asarray(mesh.bounds, np.float64)}
+    extent = cached(None if key is None else os.path.join(CACHE_DIR, "meshes"), key, measure)
+    return float(extent["volume"]), extent["bounds"]

@@ -1,11 +1,10 @@
 """`pillar`: a stone column hit hard at mid-height, crushing its middle into debris and dust."""
-import trimesh
-
 from scenes.base import FRAGMENT_ROLLING_FRICTION, Scene
 from ti_sim.config import CrushConfig, DustConfig, MaterialConfig, Projectile
 
 
 def pillar_mesh():
+    import trimesh
     column = trimesh.creation.box(extents=(0.6, 2.4, 0.6))
     column.apply_translation((0.0, 1.2, 0.0))
     return column

@@ -1,7 +1,5 @@
 """`spotlight`: a dark, hazy room; a spotlight shines down through the dust onto a column that a
 ball shatters in the beam: light shafts and the shadows of fragments."""
-import trimesh
-
 from scenes.base import FRAGMENT_ROLLING_FRICTION, Scene
 from ti_render.config import Lighting, Spot
 from ti_sim.config import CrushConfig, DustConfig, MaterialConfig, Projectile
@@ -10,6 +8,7 @@ DARK = (0.004, 0.004, 0.006)
 
 
 def column_mesh():
+    import trimesh
     column = trimesh.creation.box(extents=(0.5, 1.6, 0.5))
     column.apply_translation((0.0, 0.8, 0.0))
     return column

@@ -4,8 +4,6 @@ arms; with the map applied flat they break off."""
 import functools
 import os
 
-import trimesh
-
 from scenes.base import FRAGMENT_ROLLING_FRICTION, Scene
 from ti_sim.config import ControlConfig, CrushConfig, MaterialConfig, Projectile
 
@@ -17,6 +15,7 @@ on the statue and the flat map loses them (bench control sweeps it)."""
 
 @functools.lru_cache(maxsize=1)
 def _mesh():
+    import trimesh
     return trimesh.load(os.path.join(ASSETS, "statue.obj"), force="mesh", process=True)
 
 

@@ -1,8 +1,6 @@
 """`wall`: a brick-red wall anchored at its base, smashed by a steel ball (the default)."""
 import os
 
-import trimesh
-
 from scenes.base import FRAGMENT_ROLLING_FRICTION, Scene
 from ti_sim.config import ControlConfig, CrushConfig, DustConfig, MaterialConfig, Projectile
 
@@ -12,6 +10,7 @@ WIDTH, HEIGHT, THICKNESS = 4.0, 2.5, 0.3
 
 
 def wall_mesh():
+    import trimesh
     box = trimesh.creation.box(extents=(WIDTH, HEIGHT, THICKNESS))
     box.apply_translation((0.0, HEIGHT / 2, 0.0))
     return box

@@ -64,9 +64,13 @@ def assert_not_blank(frame, what="frame"):
 
 
 # ---------------------------------------------------------------------------- scenes
-def test_scenes_lists_every_scene():
-    done = run_main("scenes", timeout=60)
+def test_scenes_lists_every_scene_without_reading_a_mesh():
+    """One line per scene with its summary; from the second start on (the first may measure
+    ring.toml's mesh for the cache), no module of trimesh is imported (scenes/__init__.py)."""
+    run_main("scenes", timeout=60)
+    done = run_main("scenes", env=dict(os.environ, PYTHONPROFILEIMPORTTIME="1"), timeout=60)
     assert done.returncode == 0, describe(done)
+    assert " trimesh" not in done.stderr, "listing the scenes imported trimesh"
     lines = [line for line in done.stdout.splitlines() if line.strip() and not line.startswith("[Taichi]")]
     assert len(lines) == len(SCENES), f"expected one line per scene ({len(SCENES)}), got:\n{done.stdout}"
     for name, scene in SCENES.items():
