@@ -138,7 +138,7 @@ def load_scene_file(path: str) -> Scene:
 
     name = top.pop("name", os.path.splitext(os.path.basename(path))[0])
     return Scene(name=name, summary=top.pop("summary", f"scene file {os.path.basename(path)}"),
-                 mesh=functools.partial(placed_mesh, mesh_path, mesh_size), spacing=float(spacing),
+                 mesh=functools.partial(_placed_copy, mesh_path, mesh_size), spacing=float(spacing),
                  projectiles=projectiles,
                  camera_eye=tuple(map(float, eye)), camera_target=tuple(map(float, target)),
                  camera_fov=fov, **configs, **top)
@@ -149,15 +149,16 @@ def _placed(path: str, size: float):
     return place(load_mesh(path), size)
 
 
-def placed_mesh(path: str, size: float):
-    """The mesh in `path` placed with its largest side `size` m (a copy: callers may move it)."""
+def _placed_copy(path: str, size: float):
+    """A scene's mesh: the one in `path` placed with its largest side `size` m, a copy (callers
+    may move it)."""
     return _placed(path, size).copy()
 
 
 def placed_extent(path: str, size: float):
-    """(volume m^3, (lo, hi) bounds m) of placed_mesh(path, size), kept in the cache by the
-    file's bytes: listing the scenes, or any command's start, then reads no mesh (trimesh and
-    the scipy it loads are half a second of a start). ConfigError as load_mesh's."""
+    """(volume m^3, (lo, hi) bounds m) of the placed mesh, kept in the cache by the file's
+    bytes, so that loading the scene reads no mesh (scenes/__init__.py says why). ConfigError
+    as load_mesh's."""
     try:
         with open(path, "rb") as handle:
             key = ("placed mesh extent", 1, handle.read(), float(size))

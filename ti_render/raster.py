@@ -241,7 +241,8 @@ class Rasterizer:
         return ti.select(bits == INF_DEPTH_BITS, -1, t), bits
 
     def visibility(self):
-        """(W, H) int32 numpy: the triangle id nearest at each internal sample, -1 where none."""
+        """(W, H) int32 numpy: the triangle id nearest at each internal sample, -1 where none
+        (`_unpack`'s ids, on the host)."""
         packed = self.nearest.to_numpy()
         ids = ID_LOW - (packed & ID_LOW).astype(np.int32)
         return np.where((packed >> 32) == INF_DEPTH_BITS, -1, ids).astype(np.int32)
