@@ -275,3 +275,44 @@ def test_hertz_impact_matches_the_closed_form(cpu, case):
     assert f == pytest.approx(force, rel=0.05)
     assert d == pytest.approx(delta, rel=0.05)
     assert t == pytest.approx(duration, rel=0.05)
+
+
+
+def test_verlet_lists_hold_every_pair_that_may_touch_within_the_substep(cpu):
+    """The neighbour lists are a superset of the contacts: in a gas of 300 loose spheres at
+    random speeds of about 5 m/s (volume fraction 0.16, no gravity, no ground), after every
+    substep unless the next one rebuilds them, every pair that overlaps or closes on the other
+    within one substep (contacts.may_touch: overlap + closing speed x dt > 0) is in both
+    spheres' lists. A pair missing would start its contact late, or one-sided."""
+    from ti_sim.packing import loose_spheres
+    rng = np.random.default_rng(7)
+    radius, n = 0.05, 300
+    centres = np.stack(np.meshgrid(*[np.arange(7)] * 3, indexing="ij"), -1).reshape(-1, 3)[:n]
+    x0 = (0.14 * centres + rng.uniform(-0.02, 0.02, (n, 3))).astype(np.float32)
+    world = World(loose_spheres(x0, radius), MaterialConfig(restitution=0.9, friction=0.3), FREE_SPACE)
+    world.set_state(x=x0, v=rng.normal(0.0, 3.0, (n, 3)).astype(np.float32))
+    grid, dt = world.grid, world.dt_max
+    checked = rebuilt = touching = 0
+    for _ in range(300):
+        world.advance(dt)
+        if grid.drift_exceeded[None]:
+            rebuilt += 1
+            continue
+        s = world.read_state()
+        x, v = s["x"].astype(np.float64), s["v"].astype(np.float64)
+        delta = x[None, :, :] - x[:, None, :]
+        dist = np.linalg.norm(delta, axis=2)
+        np.fill_diagonal(dist, np.inf)
+        closing = np.einsum("ijk,ijk->ij", v[:, None, :] - v[None, :, :], delta) / dist
+        may_touch = 2.0 * radius - dist + np.maximum(closing, 0.0) * dt > 0.0
+        count, lists = grid.neighbor_count.to_numpy(), grid.neighbors.to_numpy()
+        listed = np.zeros_like(may_touch)
+        for i in range(n):
+            listed[i, lists[i, :count[i]]] = True
+        missing = np.argwhere(may_touch & ~listed)
+        assert len(missing) == 0, (f"{len(missing)} pairs that may touch are not listed, e.g. "
+                                   f"{missing[0].tolist()} at t = {world.time:.5f} s")
+        checked += 1
+        touching += int(may_touch.sum()) // 2
+    print(checked, rebuilt, touching)
+    assert checked > 100 and rebuilt > 10 and touching > 100, (checked, rebuilt, touching)
