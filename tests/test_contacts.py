@@ -283,7 +283,10 @@ def test_verlet_lists_hold_every_pair_that_may_touch_within_the_substep(cpu):
     random speeds of about 5 m/s (volume fraction 0.16, no gravity, no ground), after every
     substep unless the next one rebuilds them, every pair that overlaps or closes on the other
     within one substep (contacts.may_touch: overlap + closing speed x dt > 0) is in both
-    spheres' lists. A pair missing would start its contact late, or one-sided."""
+    spheres' lists. A pair missing would start its contact late, or one-sided. (The rebuild
+    rule, every element within skin / 2 of where the lists were built, makes this exact for
+    overlapping pairs; a pair only closing could be missed if both had come almost skin / 2
+    toward each other, which the drift test could prevent at the price of more rebuilds.)"""
     from ti_sim.packing import loose_spheres
     rng = np.random.default_rng(7)
     radius, n = 0.05, 300
@@ -314,5 +317,4 @@ def test_verlet_lists_hold_every_pair_that_may_touch_within_the_substep(cpu):
                                    f"{missing[0].tolist()} at t = {world.time:.5f} s")
         checked += 1
         touching += int(may_touch.sum()) // 2
-    print(checked, rebuilt, touching)
     assert checked > 100 and rebuilt > 10 and touching > 100, (checked, rebuilt, touching)

@@ -194,7 +194,7 @@ class CrushStages:
                         normal = delta / dist
                         d.x[k] = s.proj_x[q] + normal * s.proj_radius[q]
                         d.bounce(k, normal, s.proj_v[q], self.model.restitution[None], self.model.friction[None])
-        reach = self.model.max_radius + self.grid.drift_reach()
+        reach = self.model.max_radius + 0.5 * self.grid.skin  # elements sit within skin / 2 of their cell
         if ti.static(respond):
             touching = self.grid.walk(d.x[k], reach, self._debris_bounce, k, touching)
         else:

@@ -173,7 +173,7 @@ class Integrator(CrushStages):
 
     @ti.func
     def stage_grid_insert(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
-        self.grid.stage_insert(dt)
+        self.grid.stage_insert()
 
     @ti.func
     def stage_grid_sort(self, dt: ti.f32, t: ti.f32, debris_dt: ti.f32):
@@ -380,7 +380,8 @@ class Integrator(CrushStages):
             force = vec3(0.0)
             if s.proj_active[p]:
                 force = s.proj_mass[p] * self.model.gravity[None]
-                reach = s.proj_radius[p] + self.model.max_radius + g.drift_reach() + self.projectile_margin(p, dt)
+                # elements sit within skin / 2 of where they were binned
+                reach = s.proj_radius[p] + self.model.max_radius + 0.5 * g.skin + self.projectile_margin(p, dt)
                 force = g.walk(s.proj_x[p], reach, self._pushed_by, p, force)
                 f, _, _, slip, _ = self.contacts.ground(s.proj_x[p], s.proj_v[p], vec3(0.0), s.proj_radius[p],
                                                         1.0 / s.proj_mass[p], 0.0, s.proj_ground_slip[p],
@@ -412,7 +413,7 @@ class Integrator(CrushStages):
             s.v[i] = v_new
             s.w[i] = w_new
             s.u[i] += dt * v_new
-            self.grid.note_drift(i, dt)
+            self.grid.note_drift(i)
             if not still:
                 s.q[i] = quat_mul(quat_from_rotvec(w_new * dt), s.q[i]).normalized()
             if ti.static(self.sleeping):

@@ -1,10 +1,8 @@
 """The neighbour search: a hashed uniform grid of the elements and their Verlet lists.
 
-Both are rebuilt together, in the substep after some element left its margin: each element
-gets one at the build, half the skin at rest and more when it moves fast (`half_skin`), so a
-flying fragment's list lasts about SKIN_LOOKAHEAD substeps while a resting element's list stays
-as short as a uniform skin makes it. `walk` visits the binned elements near a point; the Verlet
-lists, the projectiles and the debris all find their elements through it.
+Both are rebuilt together, in the substep after some element moved more than skin / 2 since
+the last build. `walk` visits the binned elements near a point; the Verlet lists, the
+projectiles and the debris all find their elements through it.
 """
 import math
 
@@ -13,16 +11,8 @@ import taichi as ti
 from .dispatch import on_cpu, serial_loops
 
 NEIGHBOR_SKIN = 0.25
-"""Verlet skin between two elements at rest, as a fraction of the mean element radius: larger
-means fewer rebuilds but more candidates per element."""
-
-SKIN_LOOKAHEAD = 16
-"""Substeps a moving element's margin is sized to last at its speed at the build."""
-
-MAX_HALF_SKIN = 0.5
-"""The largest margin, as a fraction of the mean radius (four times the resting one), unless
-one substep's travel is more: the grid walks that find elements reach as far past where they
-were binned as the widest margin."""
+"""Verlet skin as a fraction of the mean element radius: larger means fewer rebuilds but more
+candidates per element."""
 
 
 @ti.data_oriented
@@ -34,21 +24,13 @@ class NeighborGrid:
     each sorted by element index; grid_cell (N, 3) i32: the cell each element was binned in;
     in_grid (N,) i32: 0 when its bucket was full (it then takes no contacts, since nothing
     walking the grid can find it and a one-sided contact would make energy); neighbors
-    (N, neighbor_capacity) i32 with neighbor_count (N,): j is i's candidate when they were
-    within r_i + r_j + half_skin_i + half_skin_j at the build; half_skin (N,) m: how far the
-    element may go from where it was binned, its next substep's travel included, before the
-    lists are rebuilt (so no pair that may touch within a substep is missing from them);
-    widest_half_skin () i32: the largest of them, as its float's bits (the order of
-    non-negative floats' bits is theirs, so an integer atomic max takes it on any backend);
-    overflow () i32: elements or candidates that did not fit; rebuilds () i32: builds since
-    the reset."""
+    (N, neighbor_capacity) i32 with neighbor_count (N,); overflow () i32: elements or
+    candidates that did not fit; rebuilds () i32: builds since the reset."""
 
     def __init__(self, model, state, solver):
         self.model, self.state = model, state
         n = model.n_elements
         self.skin = NEIGHBOR_SKIN * model.mean_radius
-        self.min_half_skin = 0.5 * self.skin
-        self.max_half_skin = MAX_HALF_SKIN * model.mean_radius
         self.cell_size = 2.0 * model.max_radius
         self.table_size = 1 << max(4, int(math.ceil(math.log2(2 * n))))
         self.cell_capacity = solver.cell_capacity
@@ -60,8 +42,6 @@ class NeighborGrid:
         self.neighbor_count = ti.field(ti.i32, n)
         self.neighbors = ti.field(ti.i32, (n, solver.neighbor_capacity))
         self.binned_u = ti.Vector.field(3, ti.f32, n)
-        self.half_skin = ti.field(ti.f32, n)
-        self.widest_half_skin = ti.field(ti.i32, ())
         self.drift_exceeded = ti.field(ti.i32, ())
         self.rebuild = ti.field(ti.i32, ())
         self.rebuilds = ti.field(ti.i32, ())
@@ -88,12 +68,6 @@ class NeighborGrid:
         return self.model.rest_position[i] + self.state.u[i]
 
     @ti.func
-    def drift_reach(self):
-        """How far (m) an element may sit from where it was binned: what a walk adds to its
-        reach to find every element within a distance of a point."""
-        return ti.bit_cast(self.widest_half_skin[None], ti.f32)
-
-    @ti.func
     def cell_of(self, p):
         return ti.floor(p / self.cell_size, ti.i32)
 
@@ -106,7 +80,7 @@ class NeighborGrid:
     def walk(self, p, reach, visit: ti.template(), ctx, acc):
         """acc = visit(j, ctx, acc) for every element j binned in a cell within `reach` of
         point p, cell by cell and in index order within a cell (repeatable sums). Elements sit
-        within drift_reach() of where they were binned: a caller adds that to its reach."""
+        within skin / 2 of where they were binned: a caller adds that to its reach."""
         lo, hi = self.cell_of(p - reach), self.cell_of(p + reach)
         for cx, cy, cz in ti.ndrange((lo[0], hi[0] + 1), (lo[1], hi[1] + 1), (lo[2], hi[2] + 1)):
             cell = ti.Vector([cx, cy, cz])
@@ -124,13 +98,12 @@ class NeighborGrid:
         if self.rebuild[None]:
             self.drift_exceeded[None] = 0
             self.rebuilds[None] += 1
-            self.widest_half_skin[None] = ti.bit_cast(ti.f32(self.min_half_skin), ti.i32)
             if ti.static(self.clear_in_decide):
                 for h in range(self.table_size):
                     self.cell_count[h] = 0
 
     @ti.func
-    def stage_insert(self, dt):
+    def stage_insert(self):
         if ti.static(not self.clear_in_decide):
             for h in range(self.table_size):
                 if self.rebuild[None]:
@@ -141,11 +114,6 @@ class NeighborGrid:
                 cell = self.cell_of(self.position(i))
                 self.grid_cell[i] = cell
                 self.binned_u[i] = self.state.u[i]
-                step = dt * self.state.v[i].norm()
-                margin = ti.min(ti.max(SKIN_LOOKAHEAD * step, self.min_half_skin), self.max_half_skin)
-                margin = ti.max(margin, step)  # past the cap, one substep's travel at least
-                self.half_skin[i] = margin
-                ti.atomic_max(self.widest_half_skin[None], ti.bit_cast(margin, ti.i32))
                 h = self.bucket_of(cell)
                 slot = ti.atomic_add(self.cell_count[h], 1)
                 self.in_grid[i] = 1 if slot < self.cell_capacity else 0
@@ -171,8 +139,7 @@ class NeighborGrid:
     @ti.func
     def _candidate(self, j, i, count):
         xi, ri = self.position(i), self.model.radius[i]
-        gap = ri + self.model.radius[j] + self.half_skin[i] + self.half_skin[j]
-        if j != i and self.state.alive[j] and (self.position(j) - xi).norm() < gap:
+        if j != i and self.state.alive[j] and (self.position(j) - xi).norm() < ri + self.model.radius[j] + self.skin:
             if count < self.neighbor_capacity:
                 self.neighbors[i, count] = j
                 count += 1
@@ -187,15 +154,12 @@ class NeighborGrid:
         if self.rebuild[None]:
             count = 0
             if self.state.alive[i] and self.in_grid[i]:
-                reach = self.model.radius[i] + self.model.max_radius + self.half_skin[i] + self.drift_reach()
+                reach = self.model.radius[i] + self.model.max_radius + self.skin
                 count = self.walk(self.position(i), reach, self._candidate, i, count)
             self.neighbor_count[i] = count
 
     @ti.func
-    def note_drift(self, i, dt):
-        """After element i moved: flag a rebuild once its drift since the build, and what it
-        may travel in the next substep (the contacts' look-ahead, contacts.may_touch), could
-        pass its margin."""
-        s = self.state
-        if (s.u[i] - self.binned_u[i]).norm() + dt * s.v[i].norm() > self.half_skin[i]:
+    def note_drift(self, i):
+        """After element i moved: flag a rebuild once it left its skin."""
+        if (self.state.u[i] - self.binned_u[i]).norm_sqr() > 0.25 * self.skin * self.skin:
             self.drift_exceeded[None] = 1  # every writer stores 1: no atomic needed
