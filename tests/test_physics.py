@@ -95,6 +95,53 @@ def test_free_sphere_keeps_spin_and_analytic_orientation(arch):
     assert np.allclose(q, expected, atol=2e-4), f"orientation {q} vs analytic {expected}"
 
 
+
+def _rotation(rotvec):
+    """Rotation matrix of the rotation vector (Rodrigues)."""
+    angle = np.linalg.norm(rotvec)
+    k = np.array([[0.0, -rotvec[2], rotvec[1]], [rotvec[2], 0.0, -rotvec[0]], [-rotvec[1], rotvec[0], 0.0]]) / angle
+    return np.eye(3) + math.sin(angle) * k + (1.0 - math.cos(angle)) * k @ k
+
+
+def test_bonded_piece_in_free_flight_moves_as_the_rigid_body_solution(cpu):
+    """A 3 x 3 x 3 piece of bonded cubes thrown spinning through free space, at the default
+    step with the default shortcuts (sleeping on): a cube of cubes has an isotropic inertia
+    tensor, so it turns at constant omega about its centre of mass, which moves at constant
+    velocity (Euler's equations; Goldstein, Classical Mechanics, 5.5). Each element follows
+    c + v t + R(omega t)(x0 - c) and turns as exp(omega t), over a second (1.7 rad spun), and
+    the momenta are kept."""
+    spacing = 0.05
+    world = World(lattice((3, 3, 3), spacing, origin=(0.0, 1.0, 0.0)), MaterialConfig(), FREE_SPACE)
+    x0 = world.read_state()["x"].astype(np.float64)
+    centre = x0.mean(0)
+    velocity, omega = np.array([1.0, 0.5, -0.3]), np.array([0.7, -0.4, 1.5])
+    world.set_state(v=(velocity + np.cross(omega, x0 - centre)).astype(np.float32),
+                    w=np.tile(omega, (len(x0), 1)).astype(np.float32))
+    mass = MaterialConfig().density * spacing ** 3
+    inertia = 0.4 * mass * (np.cbrt(3.0 / (4.0 * np.pi)) * spacing) ** 2
+
+    def momenta(s):
+        x, v = s["x"].astype(np.float64), s["v"].astype(np.float64)
+        return mass * v.sum(0), (mass * np.cross(x, v)).sum(0) + inertia * s["w"].astype(np.float64).sum(0)
+
+    p0, l0 = momenta(world.read_state())
+    for _ in range(30):
+        world.advance(1.0 / 30.0)
+    s, t = world.read_state(), world.time
+    turn = _rotation(omega * t)
+    expected = centre + velocity * t + (x0 - centre) @ turn.T
+    error = np.abs(s["x"] - expected).max()
+    half = 0.5 * np.linalg.norm(omega) * t
+    q_expected = np.concatenate([[math.cos(half)], math.sin(half) * omega / np.linalg.norm(omega)])
+    q = s["q"] * np.sign(s["q"][:, :1] * q_expected[0])
+    p1, l1 = momenta(s)
+    print(f"t = {t:.3f} s: largest position error {error:.2e} m, orientation {np.abs(q - q_expected).max():.2e}")
+    assert world.stats().elements_asleep == 0, "a piece in flight fell asleep"
+    assert error < 5e-5, f"elements {error * 1e3:.3f} mm from the rigid-body solution (0.05 mm allowed)"
+    assert np.abs(q - q_expected).max() < 2e-4, "element orientations left exp(omega t)"
+    assert np.allclose(p1, p0, rtol=1e-5), f"linear momentum {p0} -> {p1}"
+    assert np.allclose(l1, l0, rtol=1e-4), f"angular momentum {l0} -> {l1}"
+
 def test_bar_pulled_apart_breaks_at_stretch_limit(arch):
     spacing, n = 0.05, 12
     limit = 2e-3
