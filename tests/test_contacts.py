@@ -277,7 +277,6 @@ def test_hertz_impact_matches_the_closed_form(cpu, case):
     assert t == pytest.approx(duration, rel=0.05)
 
 
-
 def test_verlet_lists_hold_every_pair_that_may_touch_within_the_substep(cpu):
     """The neighbour lists are a superset of the contacts: in a gas of 300 loose spheres at
     random speeds of about 5 m/s (volume fraction 0.16, no gravity, no ground), after every

@@ -95,14 +95,6 @@ def test_free_sphere_keeps_spin_and_analytic_orientation(arch):
     assert np.allclose(q, expected, atol=2e-4), f"orientation {q} vs analytic {expected}"
 
 
-
-def _rotation(rotvec):
-    """Rotation matrix of the rotation vector (Rodrigues)."""
-    angle = np.linalg.norm(rotvec)
-    k = np.array([[0.0, -rotvec[2], rotvec[1]], [rotvec[2], 0.0, -rotvec[0]], [-rotvec[1], rotvec[0], 0.0]]) / angle
-    return np.eye(3) + math.sin(angle) * k + (1.0 - math.cos(angle)) * k @ k
-
-
 def test_bonded_piece_in_free_flight_moves_as_the_rigid_body_solution(cpu):
     """A 3 x 3 x 3 piece of bonded cubes thrown spinning through free space, at the default
     step with the default shortcuts (sleeping on): a cube of cubes has an isotropic inertia
@@ -110,6 +102,7 @@ def test_bonded_piece_in_free_flight_moves_as_the_rigid_body_solution(cpu):
     velocity (Euler's equations; Goldstein, Classical Mechanics, 5.5). Each element follows
     c + v t + R(omega t)(x0 - c) and turns as exp(omega t), over a second (1.7 rad spun), and
     the momenta are kept."""
+    from scipy.spatial.transform import Rotation
     spacing = 0.05
     world = World(lattice((3, 3, 3), spacing, origin=(0.0, 1.0, 0.0)), MaterialConfig(), FREE_SPACE)
     x0 = world.read_state()["x"].astype(np.float64)
@@ -128,11 +121,10 @@ def test_bonded_piece_in_free_flight_moves_as_the_rigid_body_solution(cpu):
     for _ in range(30):
         world.advance(1.0 / 30.0)
     s, t = world.read_state(), world.time
-    turn = _rotation(omega * t)
-    expected = centre + velocity * t + (x0 - centre) @ turn.T
+    turn = Rotation.from_rotvec(omega * t)
+    expected = centre + velocity * t + turn.apply(x0 - centre)
     error = np.abs(s["x"] - expected).max()
-    half = 0.5 * np.linalg.norm(omega) * t
-    q_expected = np.concatenate([[math.cos(half)], math.sin(half) * omega / np.linalg.norm(omega)])
+    q_expected = np.roll(turn.as_quat(), 1)  # (w, x, y, z)
     q = s["q"] * np.sign(s["q"][:, :1] * q_expected[0])
     p1, l1 = momenta(s)
     print(f"t = {t:.3f} s: largest position error {error:.2e} m, orientation {np.abs(q - q_expected).max():.2e}")
@@ -141,6 +133,7 @@ def test_bonded_piece_in_free_flight_moves_as_the_rigid_body_solution(cpu):
     assert np.abs(q - q_expected).max() < 2e-4, "element orientations left exp(omega t)"
     assert np.allclose(p1, p0, rtol=1e-5), f"linear momentum {p0} -> {p1}"
     assert np.allclose(l1, l0, rtol=1e-4), f"angular momentum {l0} -> {l1}"
+
 
 def test_bar_pulled_apart_breaks_at_stretch_limit(arch):
     spacing, n = 0.05, 12
