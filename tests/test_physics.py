@@ -281,6 +281,34 @@ def test_block_at_rest_falls_asleep_and_a_ball_wakes_it(arch):
     assert awake.stats().elements_asleep == 0
 
 
+
+def test_sleeping_block_woken_by_a_ball_keeps_the_momentum(cpu):
+    """Sleeping is a shortcut, so the switch must not make momentum: a bonded block at rest in
+    free space falls asleep, then a ball hits it. The ball wakes it before they touch, and the
+    momentum of ball and block after the hit is the ball's before it (no gravity, no ground:
+    nothing else acts)."""
+    from ti_sim.config import Projectile
+    world = World(lattice((4, 4, 2), 0.1), MaterialConfig(), FREE_SPACE)
+    world.advance(world.solver.sleep_time + 0.05)
+    assert world.stats().elements_asleep == world.n_elements, "the block at rest should sleep"
+    ball = Projectile(position=(0.15, 0.15, -0.3), velocity=(0.0, 0.0, 3.0), radius=0.1)
+    world.throw(ball)
+    mass = world.model.host["mass"].astype(np.float64)
+
+    def momentum():
+        s = world.read_state()
+        ball_mass = float(world.state.proj_mass.to_numpy()[0])
+        return (mass[:, None] * s["v"].astype(np.float64)).sum(0) + ball_mass * s["proj_v"][0].astype(np.float64)
+
+    before = momentum()
+    world.advance(0.15)
+    after = momentum()
+    speeds = np.linalg.norm(world.read_state()["v"], axis=1)
+    print(f"momentum {before} -> {after}; {world.stats().elements_asleep} asleep, fastest {speeds.max():.3f} m/s")
+    assert world.stats().elements_asleep == 0 and speeds.max() > 0.1, "the ball did not wake and move the block"
+    assert np.allclose(after, before, rtol=0.0, atol=1e-6 * np.linalg.norm(before)), \
+        f"momentum {before} -> {after} across the wake"
+
 def test_slowly_loaded_sleeper_wakes(cpu):
     """A sleeping bar whose end is then pulled slowly (below the sleep speed) wakes element by
     element through its changing bond forces and stretches along its whole length."""
