@@ -333,11 +333,13 @@ class DustGrid(PressureProjection):
         r = radius * ti.static(1.0 / self.h)
         lo = ti.max(ti.cast(ti.floor(g - r - 0.5), i32), 0)
         hi = ti.min(ti.cast(ti.ceil(g + r - 0.5), i32), self._size() - 1)
-        for i, j, k in ti.ndrange((lo[0], hi[0] + 1), (lo[1], hi[1] + 1), (lo[2], hi[2] + 1)):
-            c = ivec3(i, j, k)
-            if (self._cell_centre(c) - centre).norm_sqr() <= radius * radius:
-                ti.atomic_add(self.solid[c], 1)
-                ti.atomic_add(self.solid_velocity[c], v)
+        for i in range(lo[0], hi[0] + 1):  # nested loops: ti.ndrange divides to unflatten
+            for j in range(lo[1], hi[1] + 1):
+                for k in range(lo[2], hi[2] + 1):
+                    c = ivec3(i, j, k)
+                    if (self._cell_centre(c) - centre).norm_sqr() <= radius * radius:
+                        ti.atomic_add(self.solid[c], 1)
+                        ti.atomic_add(self.solid_velocity[c], v)
 
     @ti.kernel
     def _mark_solids(self, model: ti.template(), state: ti.template()):

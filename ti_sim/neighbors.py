@@ -82,13 +82,16 @@ class NeighborGrid:
         point p, cell by cell and in index order within a cell (repeatable sums). Elements sit
         within skin / 2 of where they were binned: a caller adds that to its reach."""
         lo, hi = self.cell_of(p - reach), self.cell_of(p + reach)
-        for cx, cy, cz in ti.ndrange((lo[0], hi[0] + 1), (lo[1], hi[1] + 1), (lo[2], hi[2] + 1)):
-            cell = ti.Vector([cx, cy, cz])
-            h = self.bucket_of(cell)
-            for s in range(ti.min(self.cell_count[h], self.cell_capacity)):
-                j = self.cell_items[h, s]
-                if (self.grid_cell[j] == cell).all():  # not another cell hashed to this bucket
-                    acc = visit(j, ctx, acc)
+        # nested loops, not ti.ndrange: its flattened index costs two integer divisions a cell
+        for cx in range(lo[0], hi[0] + 1):
+            for cy in range(lo[1], hi[1] + 1):
+                for cz in range(lo[2], hi[2] + 1):
+                    cell = ti.Vector([cx, cy, cz])
+                    h = self.bucket_of(cell)
+                    for s in range(ti.min(self.cell_count[h], self.cell_capacity)):
+                        j = self.cell_items[h, s]
+                        if (self.grid_cell[j] == cell).all():  # not another cell hashed to this bucket
+                            acc = visit(j, ctx, acc)
         return acc
 
     @ti.func
