@@ -82,7 +82,7 @@ class NeighborGrid:
         point p, cell by cell and in index order within a cell (repeatable sums). Elements sit
         within skin / 2 of where they were binned: a caller adds that to its reach."""
         lo, hi = self.cell_of(p - reach), self.cell_of(p + reach)
-        # nested loops, not ti.ndrange: its flattened index costs two integer divisions a cell
+        # nested loops, not ti.ndrange: it splits its flattened index with integer divisions
         for cx in range(lo[0], hi[0] + 1):
             for cy in range(lo[1], hi[1] + 1):
                 for cz in range(lo[2], hi[2] + 1):
