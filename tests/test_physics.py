@@ -21,6 +21,21 @@ def run(world, steps, dt=None):
         world.time += dt
 
 
+def cube_cell(spacing):
+    """(mass kg, moment of inertia kg m^2) of a lattice cell of the default material: the
+    cube's mass on a sphere of its volume (bonds.element_mass_properties)."""
+    mass = MaterialConfig().density * spacing ** 3
+    return mass, 0.4 * mass * (np.cbrt(3.0 / (4.0 * np.pi)) * spacing) ** 2
+
+
+def momenta(s, mass, inertia):
+    """(linear, angular about the origin) momentum of the elements of read_state() `s`, for
+    scalar or per-element masses and moments of inertia."""
+    x, v, w = (s[k].astype(np.float64) for k in ("x", "v", "w"))
+    mass, inertia = np.broadcast_to(mass, len(v))[:, None], np.broadcast_to(inertia, len(v))[:, None]
+    return (mass * v).sum(0), (mass * np.cross(x, v)).sum(0) + (inertia * w).sum(0)
+
+
 def test_bar_axial_wave_speed(arch):
     spacing, n = 0.05, 240
     material = MaterialConfig(bond_damping_ratio=0.0, **UNBREAKABLE)
@@ -60,20 +75,10 @@ def test_bar_axial_wave_speed(arch):
 def test_energy_drift_and_momentum_without_damping(arch):
     from bench import stress_dt
     world = stress_dt.undamped_lattice(FREE_SPACE)
-    spacing = stress_dt.ENERGY_LATTICE[1]
-    mass = MaterialConfig().density * spacing ** 3
-    inertia = 0.4 * mass * (np.cbrt(3.0 / (4.0 * np.pi)) * spacing) ** 2
-
-    def momenta():
-        s = world.read_state()
-        p = mass * s["v"].astype(np.float64).sum(0)
-        L = (mass * np.cross(s["x"].astype(np.float64), s["v"].astype(np.float64))).sum(0) \
-            + inertia * s["w"].astype(np.float64).sum(0)
-        return p, L
-
-    p0, l0 = momenta()
+    mass, inertia = cube_cell(stress_dt.ENERGY_LATTICE[1])
+    p0, l0 = momenta(world.read_state(), mass, inertia)
     worst = stress_dt.energy_error(world, 10_000)
-    p1, l1 = momenta()
+    p1, l1 = momenta(world.read_state(), mass, inertia)
     print(f"energy drift {worst:.4%} over 10,000 substeps; momentum {p0} -> {p1}")
     assert worst < 0.005, f"total energy drifted by {worst:.3%} over 10,000 substeps (0.5% allowed)"
     assert np.allclose(p1, p0, rtol=1e-4, atol=1e-7 * mass), f"linear momentum {p0} -> {p1}"
@@ -110,14 +115,8 @@ def test_bonded_piece_in_free_flight_moves_as_the_rigid_body_solution(cpu):
     velocity, omega = np.array([1.0, 0.5, -0.3]), np.array([0.7, -0.4, 1.5])
     world.set_state(v=(velocity + np.cross(omega, x0 - centre)).astype(np.float32),
                     w=np.tile(omega, (len(x0), 1)).astype(np.float32))
-    mass = MaterialConfig().density * spacing ** 3
-    inertia = 0.4 * mass * (np.cbrt(3.0 / (4.0 * np.pi)) * spacing) ** 2
-
-    def momenta(s):
-        x, v = s["x"].astype(np.float64), s["v"].astype(np.float64)
-        return mass * v.sum(0), (mass * np.cross(x, v)).sum(0) + inertia * s["w"].astype(np.float64).sum(0)
-
-    p0, l0 = momenta(world.read_state())
+    mass, inertia = cube_cell(spacing)
+    p0, l0 = momenta(world.read_state(), mass, inertia)
     for _ in range(30):
         world.advance(1.0 / 30.0)
     s, t = world.read_state(), world.time
@@ -126,7 +125,7 @@ def test_bonded_piece_in_free_flight_moves_as_the_rigid_body_solution(cpu):
     error = np.abs(s["x"] - expected).max()
     q_expected = np.roll(turn.as_quat(), 1)  # (w, x, y, z)
     q = s["q"] * np.sign(s["q"][:, :1] * q_expected[0])
-    p1, l1 = momenta(s)
+    p1, l1 = momenta(s, mass, inertia)
     print(f"t = {t:.3f} s: largest position error {error:.2e} m, orientation {np.abs(q - q_expected).max():.2e}")
     assert world.stats().elements_asleep == 0, "a piece in flight fell asleep"
     assert error < 5e-5, f"elements {error * 1e3:.3f} mm from the rigid-body solution (0.05 mm allowed)"
@@ -294,11 +293,11 @@ def test_sleeping_block_woken_by_a_ball_keeps_the_momentum(cpu):
     ball = Projectile(position=(0.15, 0.15, -0.3), velocity=(0.0, 0.0, 3.0), radius=0.1)
     world.throw(ball)
     mass = world.model.host["mass"].astype(np.float64)
+    ball_mass = float(world.state.proj_mass.to_numpy()[0])
 
     def momentum():
         s = world.read_state()
-        ball_mass = float(world.state.proj_mass.to_numpy()[0])
-        return (mass[:, None] * s["v"].astype(np.float64)).sum(0) + ball_mass * s["proj_v"][0].astype(np.float64)
+        return momenta(s, mass, 0.0)[0] + ball_mass * s["proj_v"][0].astype(np.float64)
 
     before = momentum()
     world.advance(0.15)
